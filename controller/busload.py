@@ -3,7 +3,7 @@
 Classic CAN, 11-bit identifiers.  A data frame with ``n`` data bytes is ``47 + 8 n`` bits
 (SOF, identifier, control, CRC, ACK, EOF and the 3-bit intermission) and at most
 ``47 + 8 n + floor((33 + 8 n) / 4)`` bits with worst-case bit stuffing
-(../shared/docs/drive-stack.md §5; 135 bits for 8 bytes).
+(135 bits for 8 bytes).
 
 Per cycle the bus carries, averaged over the steady state (:func:`pdo_frames_per_cycle`):
 
@@ -28,7 +28,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from .profiles import Machine, load_drive_profile
+from .config.model import Machine
+from .config.profiles import load_drive_profile
 
 MAX_LOAD = 0.70
 
@@ -108,48 +109,3 @@ def bus_loads(machine: Machine, cycle_s: float | None = None) -> list[BusLoad]:
             wst += frame_bits(1) / hb_cycles
         out.append(BusLoad(bus.name, bus.bitrate_bps, cycle, len(axes), frames, nom, wst))
     return out
-
-
-def register(sub: Any) -> None:
-    """``hobsync busload MACHINE.toml [--cycle-ms MS]``."""
-    p = sub.add_parser("busload", help="CAN bus load of a machine profile (worst-case bit stuffing)")
-    p.add_argument("machine", help="machine profile (path or built-in name)")
-    p.add_argument("--cycle-ms", type=float, help="evaluate at this cycle instead of the profile's")
-    p.set_defaults(handler=_cmd_busload)
-
-
-def _cmd_busload(args: Any) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
-    from .profiles import load_machine, resolve_path
-
-    machine = load_machine(resolve_path(args.machine, "machines"))
-    loads = bus_loads(machine, None if args.cycle_ms is None else args.cycle_ms / 1000.0)
-    t = Table(title=f"Bus load: {machine.name} (ceiling {MAX_LOAD:.0%}, worst-case stuffing)")
-    for col in (
-        "bus",
-        "bitrate",
-        "cycle",
-        "axes",
-        "frames/cycle",
-        "nominal",
-        "worst case",
-        "fits",
-        "shortest cycle",
-    ):
-        t.add_column(col, justify="right")
-    for b in loads:
-        t.add_row(
-            b.bus,
-            f"{b.bitrate_bps / 1e6:g} Mbit/s",
-            f"{b.cycle_s * 1e3:g} ms",
-            str(b.axes),
-            f"{b.frames_per_cycle:.2f}",
-            f"{b.load_nominal:.0%}",
-            f"{b.load_worst:.0%}",
-            "yes" if b.fits else "NO",
-            f"{b.shortest_cycle_s * 1e3:.2f} ms",
-        )
-    Console(highlight=False).print(t)
-    return 0 if all(b.fits for b in loads) else 1

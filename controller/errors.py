@@ -97,15 +97,3 @@ class ControllerError(HobsyncError):
 
 class UsageError(HobsyncError):
     """A command line that cannot be carried out (exit 2), found before anything moves."""
-
-
-def check_output_path(option: str, path: str | None) -> None:
-    """An output file option (``--plot``, ``--record``) must name a file in an existing folder:
-    checked before a run starts, not after it ends."""
-    if path is None:
-        return
-    from pathlib import Path
-
-    folder = Path(path).parent
-    if not folder.is_dir():
-        raise UsageError(f"{option} {path}: the folder {str(folder)!r} does not exist")

@@ -41,8 +41,9 @@ from __future__ import annotations
 import enum
 import threading
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 from hobsync.controller.errors import CommandOwnershipError, DriveError
 
@@ -287,7 +288,12 @@ class Drive(ABC):
 
 
 class Bus(ABC):
-    """One channel shared by some drives, and the owner of its cycle."""
+    """One channel shared by some drives, and the owner of its cycle.
+
+    Optional capabilities are declared here with safe defaults, so the controller never
+    probes for them: lockstep (an in-process simulator pumped by the engine's thread,
+    :meth:`offer_lockstep` / :meth:`enter_lockstep` / :meth:`leave_lockstep`) and
+    :meth:`wait_idle` (a bus whose I/O runs in a thread of its own)."""
 
     def __init__(self, spec: str):
         self.spec = spec
@@ -311,6 +317,41 @@ class Bus(ABC):
     def end_cycle(self, cycle: int) -> None:
         """Send every queued setpoint, then (CANopen) one SYNC that latches all axes."""
 
+    # -- optional capabilities ---------------------------------------------------------
+    def offer_lockstep(self, peer: LockstepPeer) -> bool:
+        """Offer lockstep with ``peer`` (an in-process simulator on this channel); True when
+        the bus can use it.  The engine then decides (:meth:`enter_lockstep`)."""
+        return False
+
+    def enter_lockstep(self, now_s: Callable[[], float]) -> bool:
+        """Switch to lockstep on the clock ``now_s`` (s); False when the bus cannot."""
+        return False
+
+    def leave_lockstep(self) -> None:
+        """Back to receive threads and the wall clock (a no-op when not in lockstep)."""
+        return None
+
+    def wait_idle(self, timeout_s: float) -> bool:
+        """Wait (at most ``timeout_s``, wall clock) until the bus's own I/O thread has
+        handled everything queued; True when idle.  Buses without one are always idle."""
+        return True
+
+
+class LockstepPeer(Protocol):
+    """The other end of a lockstep bus: an in-process simulator on the same channel."""
+
+    def enter_lockstep(self, now_s: Callable[[], float]) -> None:
+        """Stop receive threads and wall-clock timers; from now on time is ``now_s()``, s."""
+        ...
+
+    def leave_lockstep(self) -> None:
+        """Back to receive threads and the wall clock."""
+        ...
+
+    def pump(self) -> None:
+        """Process every frame received so far and everything due at ``now_s()``."""
+        ...
+
 
 @dataclass(frozen=True)
 class DriveSpec:
@@ -323,8 +364,78 @@ class DriveSpec:
     options: dict[str, object] = field(default_factory=dict)  #: driver-specific keys
 
 
+@dataclass(frozen=True)
+class SimAxis:
+    """One simulated drive of an embedded simulator, in the neutral terms of a machine
+    profile (the simulator builds its drive model from these; nothing here is protocol
+    specific)."""
+
+    axis: str  #: machine axis letter
+    address: int  #: node id / device id on the simulated bus
+    profile_path: str  #: the axis's drive profile (EDS, register map)
+    preset: str  #: drive-model preset: ``hob_spindle``, ``table`` or ``linear``
+    counts_per_rev: int  #: encoder counts per motor revolution
+    velocity_limit_rad_s: float  #: motor speed limit
+    quick_stop_decel_rad_s2: float  #: the drive's own quick-stop / fault-reaction ramp (0x6085)
+    overrides: dict[str, Any] = field(default_factory=dict)  #: drive-model field changes (tests)
+    present: bool = True  #: False: no node answers at this address (a drive that never boots)
+
+
+class EmbeddedSimulator(ABC):
+    """Drive simulators started in this process for a bus with ``simulate = true``.
+    Made by the driver's :attr:`DriverFactory.simulator` factory."""
+
+    #: the bus spec the master connects to (a per-run ``virtual`` channel, a loopback port)
+    spec: str
+    #: axis letter -> the simulated node (fault injection, load torque), for tests and benches
+    nodes: dict[str, Any]
+
+    @abstractmethod
+    def start(self) -> None: ...
+
+    @abstractmethod
+    def stop(self) -> None: ...
+
+    def check(self) -> None:
+        """Raise an error the simulator met in its own code (a protocol library would only
+        log it): the simulated machine is broken and the run must say so."""
+        return None
+
+    def after_cycle(self, period_s: float) -> None:
+        """Called after every cycle on a simulated clock: move the simulator's own clock
+        (one that is not stepped by SYNC) by one period."""
+        return None
+
+    @property
+    def lockstep_peer(self) -> LockstepPeer | None:
+        """The peer a bus on the same channel can pump in lockstep, or None."""
+        return None
+
+    def drive_options(self, lockstep: bool) -> dict[str, object]:
+        """``DriveSpec.options`` the master's drives need against this simulator (e.g. looser
+        wall-clock heartbeat timeouts when not in lockstep)."""
+        return {}
+
+
+SimulatorFactory = Callable[[str, list[SimAxis], str], EmbeddedSimulator]
+"""``factory(profile_spec, axes, run_id) -> EmbeddedSimulator``: ``profile_spec`` is the
+bus spec of the machine profile, ``run_id`` a string unique to this run in this process
+(for ``virtual`` channel names)."""
+
+
 class DriverFactory(ABC):
-    """What a ``hobsync.drivers`` entry point must provide (usually the Drive subclass)."""
+    """What a ``hobsync.drivers`` entry point provides: the whole protocol behind one name,
+    so a third-party protocol needs no edit in the controller (python-can's backends).
+
+    Everything is a class method; nothing is imported from a protocol library until
+    :meth:`create_bus` or :meth:`create_drive` is called (the registry imports the module
+    that holds the class only when a profile names the driver)."""
+
+    #: driver name, as registered in the entry-point group
+    name: str = ""
+    #: ``"module:callable"`` of the embedded-simulator factory (:data:`SimulatorFactory`),
+    #: or "" when the protocol has none; imported only when a bus asks for simulation
+    simulator: str = ""
 
     @classmethod
     @abstractmethod
@@ -335,3 +446,47 @@ class DriverFactory(ABC):
     @abstractmethod
     def create_drive(cls, drive: DriveSpec, bus: Bus) -> Drive:
         """An UNCONFIGURED drive on ``bus`` (registered in ``bus.drives``)."""
+
+    @classmethod
+    def bus_options(cls, bitrate_bps: int) -> dict[str, object]:
+        """The :meth:`create_bus` options of a machine profile's bus table (a CAN bus takes
+        its bitrate; others ignore it)."""
+        return {}
+
+    @classmethod
+    @abstractmethod
+    def load_profile(cls, path: str) -> DriveProfile:
+        """Read and fully validate a drive profile of this protocol.
+
+        :raises ProfileError: every problem (file, ``table.key``, rule)."""
+
+    @classmethod
+    @abstractmethod
+    def bus_spec_problem(cls, spec: str) -> str | None:
+        """Why ``spec`` is not a bus spec of this protocol (checked before any traffic),
+        or None."""
+
+    @classmethod
+    @abstractmethod
+    def address_problem(cls, address: int) -> str | None:
+        """Why ``address`` is not a node / device address of this protocol, or None."""
+
+
+class DriveProfile(Protocol):
+    """What every protocol's validated drive profile tells the controller."""
+
+    @property
+    def path(self) -> str: ...
+
+    @property
+    def protocol(self) -> str:
+        """The driver name (``cia402``, ``modbus``) of the ``protocol`` key."""
+        ...
+
+    @property
+    def modes(self) -> Collection[Mode]: ...
+
+    @property
+    def min_cycle_s(self) -> float:
+        """Shortest cycle the drive (and its transport) supports, s."""
+        ...

@@ -1,5 +1,8 @@
 """The EDS of the hobsync reference CiA 402 drive, generated from a Python table.
 
+Every index and code in the table is a name of :mod:`hobsync.drivers.cia402.objects`, the
+same names the driver and the simulator use.
+
 ``profiles/drives/hobsync-cia402.eds`` is the output of :func:`render_eds`; a test checks
 that the shipped file equals it.  Regenerate with::
 
@@ -28,12 +31,20 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 
+from hobsync.drivers.cia402 import objects as o
+
 # CiA 301 data types
-BOOLEAN, INT8, INT16, INT32, UINT8, UINT16, UINT32, VSTRING = 0x1, 0x2, 0x3, 0x4, 0x5, 0x6, 0x7, 0x9
+INT8, INT16, INT32 = o.INTEGER8, o.INTEGER16, o.INTEGER32
+UINT8, UINT16, UINT32, VSTRING = o.UNSIGNED8, o.UNSIGNED16, o.UNSIGNED32, o.VISIBLE_STRING
 
 VENDOR_ID = 0x00000E5C  #: unregistered, for the simulator only
 PRODUCT_CODE = 0x00000402
-SUPPORTED_MODES = (1 << 2) | (1 << 5) | (1 << 7) | (1 << 8)  #: 0x6502: PV, HM, CSP, CSV
+REVISION = 0x00010000
+#: 0x6502: PV, HM, CSP, CSV
+SUPPORTED_MODES = sum(1 << bit for bit in o.MODE_SUPPORT_BIT.values())
+PDO_COUNT = 4  #: RPDOs and TPDOs 1..4; 3 and 4 are disabled
+PDO_ENABLED = 2  #: PDOs 1 and 2 are enabled
+MAPPING_ENTRIES = 8  #: mapped-object sub-indices per mapping parameter
 
 
 @dataclass(frozen=True)
@@ -71,7 +82,7 @@ def _comm(name: str, cob: str, trans: int, tpdo: bool) -> Obj:
 
 def _mapping(name: str, entries: tuple[int, ...]) -> Obj:
     subs = [Var("Number of mapped objects", UINT8, "rw", f"{len(entries)}")]
-    for i in range(8):
+    for i in range(MAPPING_ENTRIES):
         value = entries[i] if i < len(entries) else 0
         subs.append(Var(f"Mapped object {i + 1}", UINT32, "rw", f"0x{value:08X}"))
     return Obj(0, name, subs=tuple(subs))
@@ -82,87 +93,141 @@ def _entry(index: int, bits: int, sub: int = 0) -> int:
 
 
 RPDO_MAPS = (
-    (_entry(0x6040, 16), _entry(0x607A, 32), _entry(0x6060, 8)),
-    (_entry(0x60FF, 32), _entry(0x60B1, 32)),
+    (_entry(o.CONTROLWORD, 16), _entry(o.TARGET_POSITION, 32), _entry(o.MODES_OF_OPERATION, 8)),
+    (_entry(o.TARGET_VELOCITY, 32), _entry(o.VELOCITY_OFFSET, 32)),
     (),
     (),
 )
 TPDO_MAPS = (
-    (_entry(0x6041, 16), _entry(0x6064, 32), _entry(0x6061, 8)),
-    (_entry(0x606C, 32), _entry(0x603F, 16)),
+    (_entry(o.STATUSWORD, 16), _entry(o.POSITION_ACTUAL, 32), _entry(o.MODES_OF_OPERATION_DISPLAY, 8)),
+    (_entry(o.VELOCITY_ACTUAL, 32), _entry(o.ERROR_CODE, 16)),
     (),
     (),
 )
 
 
-def objects() -> list[Obj]:
-    """The object dictionary, in index order."""
-    objs: list[Obj] = [
-        Obj(0x1000, "Device type", Var("Device type", UINT32, "ro", "0x00020192"), mandatory=True),
-        Obj(0x1001, "Error register", Var("Error register", UINT8, "ro", "0"), mandatory=True),
-        Obj(0x1005, "COB-ID SYNC message", Var("COB-ID SYNC message", UINT32, "rw", "0x00000080")),
-        Obj(0x1006, "Communication cycle period", Var("Communication cycle period", UINT32, "rw", "0")),
+def _pdo_cob(base: int, n: int) -> str:
+    """The EDS default COB-ID of PDO ``n + 1`` (0-based ``n``): node-relative, disabled
+    beyond the enabled ones."""
+    cob = base + o.COB_PDO_STEP * n
+    return f"$NODEID+0x{cob if n < PDO_ENABLED else cob | o.PDO_INVALID:X}"
+
+
+def _communication_objects() -> list[Obj]:
+    """CiA 301 objects 0x1000..0x1018."""
+    return [
         Obj(
-            0x1008,
+            o.DEVICE_TYPE,
+            "Device type",
+            Var("Device type", UINT32, "ro", f"0x{o.DEVICE_TYPE_SERVO:08X}"),
+            mandatory=True,
+        ),
+        Obj(o.ERROR_REGISTER, "Error register", Var("Error register", UINT8, "ro", "0"), mandatory=True),
+        Obj(
+            o.COB_ID_SYNC_OBJECT,
+            "COB-ID SYNC message",
+            Var("COB-ID SYNC message", UINT32, "rw", f"0x{o.COB_SYNC:08X}"),
+        ),
+        Obj(
+            o.COMM_CYCLE_PERIOD,
+            "Communication cycle period",
+            Var("Communication cycle period", UINT32, "rw", "0"),
+        ),
+        Obj(
+            o.MANUFACTURER_DEVICE_NAME,
             "Manufacturer device name",
             Var("Manufacturer device name", VSTRING, "const", "hobsync-cia402-sim"),
         ),
-        Obj(0x1014, "COB-ID EMCY", Var("COB-ID EMCY", UINT32, "rw", "$NODEID+0x80")),
         Obj(
-            0x1016,
+            o.COB_ID_EMCY_OBJECT, "COB-ID EMCY", Var("COB-ID EMCY", UINT32, "rw", f"$NODEID+0x{o.COB_EMCY:X}")
+        ),
+        Obj(
+            o.CONSUMER_HEARTBEAT,
             "Consumer heartbeat time",
             subs=(
                 Var("Highest sub-index supported", UINT8, "const", "1"),
                 Var("Consumer heartbeat time 1", UINT32, "rw", "0"),
             ),
         ),
-        Obj(0x1017, "Producer heartbeat time", Var("Producer heartbeat time", UINT16, "rw", "0")),
         Obj(
-            0x1018,
+            o.PRODUCER_HEARTBEAT, "Producer heartbeat time", Var("Producer heartbeat time", UINT16, "rw", "0")
+        ),
+        Obj(
+            o.IDENTITY,
             "Identity object",
             subs=(
                 Var("Highest sub-index supported", UINT8, "const", "4"),
                 Var("Vendor-ID", UINT32, "ro", f"0x{VENDOR_ID:08X}"),
                 Var("Product code", UINT32, "ro", f"0x{PRODUCT_CODE:08X}"),
-                Var("Revision number", UINT32, "ro", "0x00010000"),
+                Var("Revision number", UINT32, "ro", f"0x{REVISION:08X}"),
                 Var("Serial number", UINT32, "ro", "0"),
             ),
             mandatory=True,
         ),
     ]
-    for n in range(4):
-        cob = f"$NODEID+0x{0x200 + 0x100 * n:X}" if n < 2 else f"$NODEID+0x{0x80000200 + 0x100 * n:X}"
-        o = _comm(f"RPDO communication parameter {n + 1}", cob, 1, tpdo=False)
-        objs.append(Obj(0x1400 + n, o.name, subs=o.subs))
-    for n in range(4):
-        o = _mapping(f"RPDO mapping parameter {n + 1}", RPDO_MAPS[n])
-        objs.append(Obj(0x1600 + n, o.name, subs=o.subs))
-    for n in range(4):
-        cob = f"$NODEID+0x{0x180 + 0x100 * n:X}" if n < 2 else f"$NODEID+0x{0x80000180 + 0x100 * n:X}"
-        o = _comm(f"TPDO communication parameter {n + 1}", cob, 1, tpdo=True)
-        objs.append(Obj(0x1800 + n, o.name, subs=o.subs))
-    for n in range(4):
-        o = _mapping(f"TPDO mapping parameter {n + 1}", TPDO_MAPS[n])
-        objs.append(Obj(0x1A00 + n, o.name, subs=o.subs))
-    objs += [
-        Obj(0x6007, "Abort connection option code", Var("Abort connection option code", INT16, "rw", "1")),
-        Obj(0x603F, "Error code", Var("Error code", UINT16, "ro", "0", pdo=True)),
-        Obj(0x6040, "Controlword", Var("Controlword", UINT16, "rw", "0", pdo=True)),
-        Obj(0x6041, "Statusword", Var("Statusword", UINT16, "ro", "0", pdo=True)),
-        Obj(0x605A, "Quick stop option code", Var("Quick stop option code", INT16, "rw", "2")),
-        Obj(0x605E, "Fault reaction option code", Var("Fault reaction option code", INT16, "rw", "2")),
-        Obj(0x6060, "Modes of operation", Var("Modes of operation", INT8, "rw", "8", pdo=True)),
+
+
+def _pdo_objects() -> list[Obj]:
+    """The PDO communication and mapping parameters 0x1400..0x1A03."""
+    objs: list[Obj] = []
+    for n in range(PDO_COUNT):
+        c = _comm(f"RPDO communication parameter {n + 1}", _pdo_cob(o.COB_RPDO1, n), 1, tpdo=False)
+        objs.append(Obj(o.RPDO_COMM + n, c.name, subs=c.subs))
+    for n in range(PDO_COUNT):
+        c = _mapping(f"RPDO mapping parameter {n + 1}", RPDO_MAPS[n])
+        objs.append(Obj(o.RPDO_MAPPING + n, c.name, subs=c.subs))
+    for n in range(PDO_COUNT):
+        c = _comm(f"TPDO communication parameter {n + 1}", _pdo_cob(o.COB_TPDO1, n), 1, tpdo=True)
+        objs.append(Obj(o.TPDO_COMM + n, c.name, subs=c.subs))
+    for n in range(PDO_COUNT):
+        c = _mapping(f"TPDO mapping parameter {n + 1}", TPDO_MAPS[n])
+        objs.append(Obj(o.TPDO_MAPPING + n, c.name, subs=c.subs))
+    return objs
+
+
+def _drive_objects() -> list[Obj]:
+    """CiA 402 objects 0x6007..0x6502."""
+    return [
         Obj(
-            0x6061, "Modes of operation display", Var("Modes of operation display", INT8, "ro", "0", pdo=True)
+            o.ABORT_CONNECTION_OPTION,
+            "Abort connection option code",
+            Var("Abort connection option code", INT16, "rw", "1"),
         ),
-        Obj(0x6064, "Position actual value", Var("Position actual value", INT32, "ro", "0", pdo=True)),
-        Obj(0x6065, "Following error window", Var("Following error window", UINT32, "rw", "524288")),
-        Obj(0x606C, "Velocity actual value", Var("Velocity actual value", INT32, "ro", "0", pdo=True)),
-        Obj(0x607A, "Target position", Var("Target position", INT32, "rw", "0", pdo=True)),
-        Obj(0x6098, "Homing method", Var("Homing method", INT8, "rw", "35")),
-        Obj(0x60B1, "Velocity offset", Var("Velocity offset", INT32, "rw", "0", pdo=True)),
+        Obj(o.ERROR_CODE, "Error code", Var("Error code", UINT16, "ro", "0", pdo=True)),
+        Obj(o.CONTROLWORD, "Controlword", Var("Controlword", UINT16, "rw", "0", pdo=True)),
+        Obj(o.STATUSWORD, "Statusword", Var("Statusword", UINT16, "ro", "0", pdo=True)),
+        Obj(o.QUICK_STOP_OPTION, "Quick stop option code", Var("Quick stop option code", INT16, "rw", "2")),
         Obj(
-            0x60C2,
+            o.FAULT_REACTION_OPTION,
+            "Fault reaction option code",
+            Var("Fault reaction option code", INT16, "rw", "2"),
+        ),
+        Obj(o.MODES_OF_OPERATION, "Modes of operation", Var("Modes of operation", INT8, "rw", "8", pdo=True)),
+        Obj(
+            o.MODES_OF_OPERATION_DISPLAY,
+            "Modes of operation display",
+            Var("Modes of operation display", INT8, "ro", "0", pdo=True),
+        ),
+        Obj(
+            o.POSITION_ACTUAL,
+            "Position actual value",
+            Var("Position actual value", INT32, "ro", "0", pdo=True),
+        ),
+        Obj(
+            o.FOLLOWING_ERROR_WINDOW,
+            "Following error window",
+            Var("Following error window", UINT32, "rw", "524288"),
+        ),
+        Obj(
+            o.VELOCITY_ACTUAL,
+            "Velocity actual value",
+            Var("Velocity actual value", INT32, "ro", "0", pdo=True),
+        ),
+        Obj(o.TARGET_POSITION, "Target position", Var("Target position", INT32, "rw", "0", pdo=True)),
+        Obj(o.HOMING_METHOD, "Homing method", Var("Homing method", INT8, "rw", "35")),
+        Obj(o.VELOCITY_OFFSET, "Velocity offset", Var("Velocity offset", INT32, "rw", "0", pdo=True)),
+        Obj(
+            o.INTERPOLATION_PERIOD,
             "Interpolation time period",
             subs=(
                 Var("Highest sub-index supported", UINT8, "const", "2"),
@@ -171,19 +236,27 @@ def objects() -> list[Obj]:
             ),
         ),
         Obj(
-            0x60F4,
+            o.FOLLOWING_ERROR_ACTUAL,
             "Following error actual value",
             Var("Following error actual value", INT32, "ro", "0", pdo=True),
         ),
-        Obj(0x60FC, "Position demand value", Var("Position demand value", INT32, "ro", "0", pdo=True)),
-        Obj(0x60FF, "Target velocity", Var("Target velocity", INT32, "rw", "0", pdo=True)),
         Obj(
-            0x6502,
+            o.POSITION_DEMAND,
+            "Position demand value",
+            Var("Position demand value", INT32, "ro", "0", pdo=True),
+        ),
+        Obj(o.TARGET_VELOCITY, "Target velocity", Var("Target velocity", INT32, "rw", "0", pdo=True)),
+        Obj(
+            o.SUPPORTED_DRIVE_MODES,
             "Supported drive modes",
             Var("Supported drive modes", UINT32, "ro", f"0x{SUPPORTED_MODES:08X}"),
         ),
     ]
-    return objs
+
+
+def objects() -> list[Obj]:
+    """The object dictionary, in index order."""
+    return _communication_objects() + _pdo_objects() + _drive_objects()
 
 
 def _var_lines(v: Var) -> list[str]:
@@ -240,23 +313,23 @@ def render_eds() -> str:
         "Dummy0007=0",
         "",
     ]
-    mandatory = [o for o in objs if o.mandatory]
-    optional = [o for o in objs if not o.mandatory]
+    mandatory = [obj for obj in objs if obj.mandatory]
+    optional = [obj for obj in objs if not obj.mandatory]
     for title, group in (("MandatoryObjects", mandatory), ("OptionalObjects", optional)):
         lines.append(f"[{title}]")
         lines.append(f"SupportedObjects={len(group)}")
-        lines += [f"{i + 1}=0x{o.index:04X}" for i, o in enumerate(group)]
+        lines += [f"{i + 1}=0x{obj.index:04X}" for i, obj in enumerate(group)]
         lines.append("")
     lines += ["[ManufacturerObjects]", "SupportedObjects=0", ""]
-    for o in objs:
-        lines.append(f"[{o.index:04X}]")
-        if o.var is not None:
-            lines += _var_lines(o.var)
+    for obj in objs:
+        lines.append(f"[{obj.index:04X}]")
+        if obj.var is not None:
+            lines += _var_lines(obj.var)
             lines.append("")
             continue
-        lines += [f"ParameterName={o.name}", "ObjectType=0x9", f"SubNumber={len(o.subs)}", ""]
-        for sub, v in enumerate(o.subs):
-            lines.append(f"[{o.index:04X}sub{sub}]")
+        lines += [f"ParameterName={obj.name}", "ObjectType=0x9", f"SubNumber={len(obj.subs)}", ""]
+        for sub, v in enumerate(obj.subs):
+            lines.append(f"[{obj.index:04X}sub{sub}]")
             lines += _var_lines(v)
             lines.append("")
     return "\n".join(lines)

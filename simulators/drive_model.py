@@ -57,7 +57,7 @@ request is dropped, as a CiA 402 fault reset ends in SWITCH ON DISABLED).
 
 The model is not thread-safe: a simulator serialises its calls (one lock, or one thread).
 
-Additions to the API suggested in the task (so simulators can use them):
+Beyond stepping and targets, for simulators and tests:
 ``set_load_blocked`` / ``set_load_torque_nm`` (mechanical block / external load),
 ``position_exact_counts`` and ``angle_rad`` (true position), ``position_demand_counts``
 (0x60FC, INT32) and ``position_demand_unwrapped_counts`` (float), ``velocity_exact_rad_s``,
@@ -70,18 +70,32 @@ state of the power stage is ``power_stage_on``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
-from dataclasses import dataclass
+
+from hobsync.drivers.base import SimAxis
+
+from .drive_dynamics import FAULT_FOLLOWING_ERROR, DriveDynamics, ns
+from .drive_params import DriveModelParams
 
 INT32_MIN = -(1 << 31)
 INT32_SPAN = 1 << 32
-FAULT_FOLLOWING_ERROR = 0x8611  #: CiA 402 / CiA 301 error code: following error
 
 MODES = ("off", "csp", "csv", "pv", "homing", "quick_stop")
-FAULT_REACTIONS = ("ramp", "coast")
 
-_NS_PER_S = 1_000_000_000
+__all__ = [
+    "FAULT_FOLLOWING_ERROR",
+    "MODES",
+    "PRESETS",
+    "SIM_MODELS",
+    "DriveModel",
+    "DriveModelParams",
+    "add_preset_option",
+    "params_for",
+    "preset_params",
+    "shortest_int32_diff",
+    "wrap_int32",
+]
+
 _TWO_PI = 2.0 * math.pi
 
 
@@ -95,154 +109,19 @@ def shortest_int32_diff(new: int, old: int) -> int:
     return wrap_int32(new - old)
 
 
-def _ns(seconds: float) -> int:
-    return round(seconds * _NS_PER_S)
+class DriveModel(DriveDynamics):
+    """One servo axis.  See the module docstring for the physics, modes and units.
 
-
-@dataclass(frozen=True)
-class DriveModelParams:
-    """Parameters of one servo axis, motor side.  Defaults are the hob-spindle preset."""
-
-    counts_per_rev: int = 1 << 20  #: encoder counts per motor revolution
-    inertia_kg_m2: float = 1.5e-3  #: total inertia seen by the motor
-    viscous_nm_per_rad_s: float = 1.0e-4  #: viscous friction
-    coulomb_nm: float = 0.05  #: Coulomb (dry) friction, also the stiction level
-    torque_limit_nm: float = 14.0  #: peak torque of drive + motor (0x6072)
-    velocity_limit_rad_s: float = 314.0  #: drive speed limit (0x6080), 3000 rpm
-    current_lag_s: float = 2.0e-4  #: time constant of the closed current loop
-    velocity_kp_nm_per_rad_s: float = 1.9  #: velocity-loop gain Kv
-    velocity_ti_s: float = 5.0e-3  #: velocity-loop integral time Ti
-    position_kp_per_s: float = 100.0  #: position-loop gain (velocity per following error)
-    profile_accel_rad_s2: float = 1500.0  #: profile acceleration/deceleration (0x6083/0x6084)
-    quick_stop_decel_rad_s2: float = 3000.0  #: quick-stop deceleration (0x6085)
-    following_error_window_counts: int = 1 << 19  #: 0x6065; half a revolution
-    following_error_timeout_s: float = 0.010  #: 0x6066
-    position_window_counts: int = 1 << 10  #: 0x6067 (target reached, CSP)
-    velocity_window_counts_per_s: int = 1 << 14  #: 0x606D (target reached, CSV / PV)
-    standstill_counts_per_s: int = 1 << 10  #: below this |velocity| the axis is at standstill
-    substep_s: float = 2.5e-4  #: internal integration sub-step
-    home_switch_counts: int = 1 << 18  #: home switch position, in the power-on encoder frame
-    homing_speed_rad_s: float = 20.0  #: homing search speed (0x6099), magnitude
-    home_offset_counts: int = 0  #: position assigned to the home switch edge (0x607C)
-    fault_reaction: str = "ramp"  #: "ramp" (quick-stop ramp, then disable) or "coast"
-
-    def __post_init__(self) -> None:
-        problems = self.problems()
-        if problems:
-            raise ValueError("invalid DriveModelParams: " + "; ".join(problems))
-
-    def problems(self) -> list[str]:
-        """Every rule the parameters break, as ``field: rule`` strings (empty when valid)."""
-        out: list[str] = []
-        positive = (
-            "inertia_kg_m2",
-            "torque_limit_nm",
-            "velocity_limit_rad_s",
-            "current_lag_s",
-            "velocity_kp_nm_per_rad_s",
-            "velocity_ti_s",
-            "position_kp_per_s",
-            "profile_accel_rad_s2",
-            "quick_stop_decel_rad_s2",
-            "substep_s",
-            "homing_speed_rad_s",
-        )
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                out.append(f"{name}: must be a finite number > 0, is {value!r}")
-        for name in ("viscous_nm_per_rad_s", "coulomb_nm", "following_error_timeout_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                out.append(f"{name}: must be a finite number >= 0, is {value!r}")
-        ints = (
-            "counts_per_rev",
-            "following_error_window_counts",
-            "position_window_counts",
-            "velocity_window_counts_per_s",
-            "standstill_counts_per_s",
-        )
-        for name in ints:
-            value = getattr(self, name)
-            if not (isinstance(value, int) and not isinstance(value, bool) and value > 0):
-                out.append(f"{name}: must be an integer > 0, is {value!r}")
-        for name in ("home_switch_counts", "home_offset_counts"):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and not isinstance(value, bool)):
-                out.append(f"{name}: must be an integer, is {value!r}")
-        if self.fault_reaction not in FAULT_REACTIONS:
-            out.append(
-                f"fault_reaction: must be one of {', '.join(FAULT_REACTIONS)}, is {self.fault_reaction!r}"
-            )
-        if isinstance(self.substep_s, int | float) and not 1e-6 <= self.substep_s <= 1e-2:
-            out.append(f"substep_s: must be between 1 µs and 10 ms, is {self.substep_s!r}")
-        return out
-
-    def replace(self, **changes: object) -> DriveModelParams:
-        """A copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
-
-    # -- presets -------------------------------------------------------------------
-    @classmethod
-    def hob_spindle(cls) -> DriveModelParams:
-        """Hob spindle B: 1.5 kW servo (rated 4.8 N m, peak 14 N m, 3000 rpm) driving the
-        hob arbor through a belt; 1.5e-3 kg m² at the motor (rotor 2.5e-4 + arbor and hob).
-        Velocity loop ~200 Hz (Kv = J * 2π * 200), Ti 5 ms, position kp 100 /s."""
-        return cls()
-
-    @classmethod
-    def table(cls) -> DriveModelParams:
-        """Work table C: 2 kW servo (peak 20 N m, 2000 rpm) through a 1:90 worm; a 50 kg m²
-        table reflects 6.2e-3 kg m², plus rotor and worm: 8e-3 kg m².  The worm brings much
-        friction (0.5 N m Coulomb).  Velocity loop ~100 Hz, Ti 10 ms, position kp 60 /s."""
-        return cls(
-            inertia_kg_m2=8.0e-3,
-            viscous_nm_per_rad_s=2.0e-3,
-            coulomb_nm=0.5,
-            torque_limit_nm=20.0,
-            velocity_limit_rad_s=209.0,
-            current_lag_s=2.5e-4,
-            velocity_kp_nm_per_rad_s=5.0,
-            velocity_ti_s=10.0e-3,
-            position_kp_per_s=60.0,
-            profile_accel_rad_s2=800.0,
-            quick_stop_decel_rad_s2=1500.0,
-            following_error_window_counts=1 << 19,
-            following_error_timeout_s=0.020,
-            homing_speed_rad_s=10.0,
-        )
-
-    @classmethod
-    def linear_axis(cls) -> DriveModelParams:
-        """Linear axis (Z, X, Y): 1 kW servo (peak 9.5 N m, 3000 rpm) on a 10 mm ball screw;
-        rotor 3e-4 + screw 5e-4 + 200 kg slide (m (p/2π)² = 5e-4): 1.3e-3 kg m².
-        Velocity loop ~250 Hz, Ti 4 ms, position kp 120 /s."""
-        return cls(
-            inertia_kg_m2=1.3e-3,
-            viscous_nm_per_rad_s=5.0e-4,
-            coulomb_nm=0.2,
-            torque_limit_nm=9.5,
-            velocity_limit_rad_s=314.0,
-            current_lag_s=2.0e-4,
-            velocity_kp_nm_per_rad_s=2.0,
-            velocity_ti_s=4.0e-3,
-            position_kp_per_s=120.0,
-            profile_accel_rad_s2=2000.0,
-            quick_stop_decel_rad_s2=4000.0,
-            following_error_window_counts=1 << 18,
-            following_error_timeout_s=0.010,
-            homing_speed_rad_s=15.0,
-        )
-
-
-class DriveModel:
-    """One servo axis.  See the module docstring for the physics, modes and units."""
+    This class is the control interface (modes, targets, faults, readings); the loops and
+    the mechanics that move its state are
+    :class:`~hobsync.simulators.drive_dynamics.DriveDynamics`, the parameters
+    :class:`~hobsync.simulators.drive_params.DriveModelParams`."""
 
     def __init__(self, params: DriveModelParams | None = None):
         self.params = params if params is not None else DriveModelParams()
         p = self.params
         self._k_counts_per_rad = p.counts_per_rev / _TWO_PI
-        self._substep_ns = _ns(p.substep_s)
+        self._substep_ns = ns(p.substep_s)
         self._interp_ns = 0
         self.reset()
 
@@ -253,7 +132,7 @@ class DriveModel:
         if "counts_per_rev" in changes and changes["counts_per_rev"] != self.params.counts_per_rev:
             raise ValueError("counts_per_rev: cannot change at run time (positions are kept in counts)")
         self.params = self.params.replace(**changes)
-        self._substep_ns = _ns(self.params.substep_s)
+        self._substep_ns = ns(self.params.substep_s)
 
     # -- state ---------------------------------------------------------------------
     def reset(self) -> None:
@@ -343,7 +222,7 @@ class DriveModel:
         is approached linearly.  0 applies each target at once."""
         if not (math.isfinite(period_s) and period_s >= 0):
             raise ValueError(f"interpolation period must be a finite number >= 0 s, is {period_s!r}")
-        self._interp_ns = _ns(period_s)
+        self._interp_ns = ns(period_s)
 
     def set_csp_target(self, position_counts: int, velocity_ff_counts_per_s: int = 0) -> None:
         """Latch a CSP target (call it at a SYNC, before ``step``).  ``position_counts`` is
@@ -542,311 +421,6 @@ class DriveModel:
             return self._hold is not None and self.at_standstill
         return False
 
-    # -- integration ---------------------------------------------------------------
-    def step(self, dt_s: float) -> None:
-        """Advance the model by ``dt_s`` seconds, rounded to whole nanoseconds (a step that
-        rounds to 0 ns does nothing; a negative or non-finite one is refused)."""
-        if not (math.isfinite(dt_s) and dt_s >= 0):
-            raise ValueError(f"step needs a finite dt_s >= 0, is {dt_s!r}")
-        dt_ns = _ns(dt_s)
-        sub_ns = self._substep_ns
-        full, rest = divmod(dt_ns, sub_ns)
-        done = 0
-        if full and not self._homing_active and not self._blocked:
-            if not self._powered:
-                done = self._coast_substeps(full, sub_ns)
-            elif self._mode == "csp" and not self._fault and not self._fault_ramping and self._hold is None:
-                done = self._csp_substeps(full, sub_ns)
-        for _ in range(full - done):
-            self._substep(sub_ns)
-        if rest:
-            self._substep(rest)
-
-    # The two loops below are :meth:`_substep` for its two common cases, written out with
-    # locals: the same floating-point operations in the same order, so the results are
-    # bit-identical to ``_substep`` (tests/simulators/test_speed_drive_model.py checks this).
-    def _mechanics_terms(self, h_ns: int) -> tuple[float, float, float, float, float]:
-        """(h [s], J [kg m²], load [N m], 1 + h b / J, h c / J) of one sub-step, computed
-        exactly as :meth:`_solve_omega` computes them."""
-        p = self.params
-        h = h_ns / _NS_PER_S
-        j = p.inertia_kg_m2
-        return h, j, self._load_nm, 1.0 + h * p.viscous_nm_per_rad_s / j, h * p.coulomb_nm / j
-
-    def _coast_substeps(self, n: int, h_ns: int) -> int:
-        """``n`` sub-steps with the power stage off (not blocked, not homing)."""
-        h, j, load, den, dc = self._mechanics_terms(h_ns)
-        k = self._k_counts_per_rad
-        omega = prev = self._omega
-        pos = self._pos
-        for _ in range(n):
-            prev = omega
-            w = (omega + h * (0.0 - load) / j) / den
-            omega = w - dc if w > dc else (w + dc if w < -dc else 0.0)
-            pos += omega * h * k
-        self._omega = omega
-        self._pos = pos
-        self._torque = 0.0
-        self._integral = 0.0
-        self._v_ramp = prev  # as _substep: the velocity at the start of the last sub-step
-        self._vlim_active = False
-        self._tlim_active = False
-        self._time_ns += n * h_ns
-        self._since_latch_ns += n * h_ns
-        return n
-
-    def _csp_substeps(self, n: int, h_ns: int) -> int:
-        """Up to ``n`` sub-steps of powered CSP (no hold, no fault, not blocked, not homing);
-        returns how many were done (fewer when a following-error fault ends the loop)."""
-        p = self.params
-        h, j, load, den, dc = self._mechanics_terms(h_ns)
-        k = self._k_counts_per_rad
-        kp = p.position_kp_per_s
-        vff = self._vff
-        vlim = p.velocity_limit_rad_s
-        kv = p.velocity_kp_nm_per_rad_s
-        ti = p.velocity_ti_s
-        tl = p.torque_limit_nm
-        alpha = 1.0 - math.exp(-h / p.current_lag_s)
-        window = p.following_error_window_counts
-        fe_timeout_ns = _ns(p.following_error_timeout_s)
-        interp = self._interp_ns
-        tgt = self._tgt
-        tgt_prev = self._tgt_prev
-        span = tgt - tgt_prev
-        since = self._since_latch_ns
-        omega = self._omega
-        pos = self._pos
-        torque = self._torque
-        integral = self._integral
-        fe_over = self._fe_over_ns
-        vlim_active = tlim_active = False
-        done = 0
-        faulted = False
-        while done < n:
-            done += 1
-            vlim_active = tlim_active = False
-            demand = tgt if interp == 0 or since >= interp else tgt_prev + span * (since / interp)
-            v_cmd = (kp * (demand - pos) + vff) / k
-            clamped = -vlim if v_cmd < -vlim else (vlim if v_cmd > vlim else v_cmd)
-            if clamped != v_cmd:
-                vlim_active = True
-            err = clamped - omega
-            t_dem = kv * (err + integral / ti)
-            if t_dem > tl or t_dem < -tl:
-                tlim_active = True
-                t_dem = tl if t_dem > 0 else -tl
-                if (err > 0) != (t_dem > 0):
-                    integral += err * h
-            else:
-                integral += err * h
-            torque += (t_dem - torque) * alpha
-            w = (omega + h * (torque - load) / j) / den
-            w = w - dc if w > dc else (w + dc if w < -dc else 0.0)
-            if abs(w) > vlim:  # speed limiter, as in _mechanics
-                target = vlim if w > 0 else -vlim
-                omega_a = target + (dc if target > 0 else -dc)
-                needed = (omega_a * den - omega) * j / h
-                needed += load
-                needed = max(-tl, min(tl, needed))
-                torque = needed
-                w = (omega + h * (needed - load) / j) / den
-                w = w - dc if w > dc else (w + dc if w < -dc else 0.0)
-                vlim_active = True
-            omega = w
-            pos += omega * h * k
-            since += h_ns
-            demand = tgt if interp == 0 or since >= interp else tgt_prev + span * (since / interp)
-            if abs(demand - pos) > window:
-                fe_over += h_ns
-                if fe_over > fe_timeout_ns:
-                    faulted = True
-                    break
-            else:
-                fe_over = 0
-        self._omega = omega
-        self._pos = pos
-        self._torque = torque
-        self._integral = integral
-        self._fe_over_ns = fe_over
-        self._vlim_active = vlim_active
-        self._tlim_active = tlim_active
-        self._time_ns += done * h_ns
-        self._since_latch_ns = since
-        if faulted:
-            self._set_fault(FAULT_FOLLOWING_ERROR)
-            if self._fault and not self._fault_ramping:
-                self._update_power()
-        return done
-
-    def _demand(self) -> float:
-        """Interpolated CSP position demand [counts]."""
-        if self._interp_ns == 0 or self._since_latch_ns >= self._interp_ns:
-            return self._tgt
-        frac = self._since_latch_ns / self._interp_ns
-        return self._tgt_prev + (self._tgt - self._tgt_prev) * frac
-
-    def _demand_or_none(self) -> float | None:
-        if not self._powered:
-            return None
-        if self._hold is not None:
-            return self._hold
-        if self._mode == "csp" and not self._fault:
-            return self._demand()
-        return None
-
-    def _clamp_v(self, v: float) -> float:
-        lim = self.params.velocity_limit_rad_s
-        return max(-lim, min(lim, v))
-
-    def _ramp_to(self, target: float, rate: float, h: float) -> float:
-        """Move the ramped velocity command towards ``target`` by at most ``rate*h``."""
-        v = self._v_ramp
-        dv = rate * h
-        if target > v + dv:
-            v += dv
-        elif target < v - dv:
-            v -= dv
-        else:
-            v = target
-        self._v_ramp = v
-        return v
-
-    def _substep(self, h_ns: int) -> None:
-        p = self.params
-        h = h_ns / _NS_PER_S
-        self._vlim_active = False
-        self._tlim_active = False
-
-        if not self._powered:
-            self._torque = 0.0
-            self._integral = 0.0
-            self._v_ramp = self._omega
-            self._mechanics(h, 0.0, powered=False)
-            self._advance_clock(h_ns)
-            return
-
-        # velocity command [rad/s] from the mode
-        k = self._k_counts_per_rad
-        hold = self._hold
-        if self._fault_ramping:
-            v_cmd = self._ramp_to(0.0, p.quick_stop_decel_rad_s2, h)
-            if v_cmd == 0.0 and self.at_standstill:
-                self._fault_ramping = False  # reaction done: disable after this sub-step
-        elif hold is not None:
-            v_cmd = p.position_kp_per_s * (hold - self._pos) / k
-        elif self._mode == "csp":
-            v_cmd = (p.position_kp_per_s * (self._demand() - self._pos) + self._vff) / k
-        elif self._mode == "csv":
-            v_cmd = self._v_target
-        elif self._mode == "pv":
-            v_cmd = self._ramp_to(self._clamp_v(self._v_target), p.profile_accel_rad_s2, h)
-        elif self._mode == "homing":
-            v_cmd = self._homing_command(h)
-        else:  # quick_stop
-            v_cmd = self._ramp_to(0.0, p.quick_stop_decel_rad_s2, h)
-            if v_cmd == 0.0:
-                self._hold = self._pos
-        clamped = self._clamp_v(v_cmd)
-        if clamped != v_cmd:
-            self._vlim_active = True
-
-        # velocity PI -> torque demand -> current-loop lag
-        err = clamped - self._omega
-        t_dem = p.velocity_kp_nm_per_rad_s * (err + self._integral / p.velocity_ti_s)
-        lim = p.torque_limit_nm
-        if t_dem > lim or t_dem < -lim:
-            self._tlim_active = True
-            t_dem = lim if t_dem > 0 else -lim
-            if (err > 0) != (t_dem > 0):  # integrate only when it unwinds the saturation
-                self._integral += err * h
-        else:
-            self._integral += err * h
-        alpha = 1.0 - math.exp(-h / p.current_lag_s)
-        self._torque += (t_dem - self._torque) * alpha
-        self._mechanics(h, self._torque, powered=True)
-        self._advance_clock(h_ns)
-        self._supervise(h_ns)
-        if self._fault and not self._fault_ramping:
-            self._update_power()  # the ramp reaction has ended: disable
-
-    def _advance_clock(self, h_ns: int) -> None:
-        """Time moves on at the end of a sub-step: the loops used the demand at its start."""
-        self._time_ns += h_ns
-        self._since_latch_ns += h_ns
-
-    def _homing_command(self, h: float) -> float:
-        p = self.params
-        if not self._homing_active:
-            if self._hold is None:
-                self._hold = self._pos
-            return p.position_kp_per_s * (self._hold - self._pos) / self._k_counts_per_rad
-        if self._homing_edge_seen:
-            v = self._ramp_to(0.0, p.profile_accel_rad_s2, h)
-            if v == 0.0 and self.at_standstill:
-                self._homing_active = False
-                self._homing_attained = True
-                self._hold = self._pos
-            return v
-        return self._ramp_to(self._v_target, p.profile_accel_rad_s2, h)
-
-    def _mechanics(self, h: float, torque: float, *, powered: bool) -> None:
-        """Integrate the load over ``h`` seconds with motor torque ``torque`` [N m]."""
-        p = self.params
-        before = self._pos
-        if self._blocked:
-            self._omega = 0.0
-        else:
-            j = p.inertia_kg_m2
-            omega = self._solve_omega(torque, h)
-            lim = p.velocity_limit_rad_s
-            if powered and abs(omega) > lim:
-                # speed limiter: the torque that ends the sub-step exactly at the limit
-                target = lim if omega > 0 else -lim
-                dc = h * p.coulomb_nm / j
-                omega_a = target + (dc if target > 0 else -dc)
-                needed = (omega_a * (1.0 + h * p.viscous_nm_per_rad_s / j) - self._omega) * j / h
-                needed += self._load_nm
-                needed = max(-p.torque_limit_nm, min(p.torque_limit_nm, needed))
-                self._torque = needed
-                omega = self._solve_omega(needed, h)
-                self._vlim_active = True
-            self._omega = omega
-            self._pos += omega * h * self._k_counts_per_rad
-        if self._homing_active and not self._homing_edge_seen:
-            self._check_home_switch(before)
-
-    def _solve_omega(self, torque: float, h: float) -> float:
-        """Velocity after ``h`` s: explicit in torque and load, implicit in viscous
-        friction, Coulomb friction as an impulse that can stop but never reverse."""
-        p = self.params
-        j = p.inertia_kg_m2
-        omega = (self._omega + h * (torque - self._load_nm) / j) / (1.0 + h * p.viscous_nm_per_rad_s / j)
-        dc = h * p.coulomb_nm / j
-        if omega > dc:
-            return omega - dc
-        if omega < -dc:
-            return omega + dc
-        return 0.0
-
-    def _check_home_switch(self, before: float) -> None:
-        switch = self.params.home_switch_counts + self._frame_shift
-        if (before < switch) != (self._pos < switch):
-            self._homing_edge_seen = True
-            self._shift_frame(self.params.home_offset_counts - switch)
-
-    def _supervise(self, h_ns: int) -> None:
-        if self._mode != "csp" or self._fault or self._hold is not None:
-            self._fe_over_ns = 0
-            return
-        p = self.params
-        if abs(self._demand() - self._pos) > p.following_error_window_counts:
-            self._fe_over_ns += h_ns
-            if self._fe_over_ns > _ns(p.following_error_timeout_s):
-                self._set_fault(FAULT_FOLLOWING_ERROR)
-        else:
-            self._fe_over_ns = 0
-
 
 #: the presets a simulator process can be started with (``--preset``)
 PRESETS = ("hob_spindle", "table", "linear_axis")
@@ -863,3 +437,23 @@ def preset_params(name: str) -> DriveModelParams:
         raise ValueError(f"unknown drive model preset {name!r} (known: {', '.join(PRESETS)})")
     preset: DriveModelParams = getattr(DriveModelParams, name)()
     return preset
+
+
+#: ``SimAxis.preset`` (a machine profile's ``sim_model``) -> the preset it names
+SIM_MODELS = {"hob_spindle": "hob_spindle", "table": "table", "linear": "linear_axis"}
+
+
+def params_for(axis: SimAxis) -> DriveModelParams:
+    """The drive model of one simulated axis: its preset (:data:`SIM_MODELS`), the axis's
+    ``counts_per_rev``, a velocity limit of at least the preset's (the axis's when higher),
+    the axis's quick-stop / fault-reaction ramp (0x6085), then ``axis.overrides``."""
+    if axis.preset not in SIM_MODELS:
+        known = ", ".join(SIM_MODELS)
+        raise ValueError(f"axis {axis.axis}: unknown drive model preset {axis.preset!r} (known: {known})")
+    preset = preset_params(SIM_MODELS[axis.preset])
+    params = preset.replace(
+        counts_per_rev=axis.counts_per_rev,
+        velocity_limit_rad_s=max(preset.velocity_limit_rad_s, axis.velocity_limit_rad_s),
+        quick_stop_decel_rad_s2=axis.quick_stop_decel_rad_s2,
+    )
+    return params.replace(**axis.overrides) if axis.overrides else params

@@ -2,7 +2,7 @@
 loopback or RTU over a serial port (in tests: one end of a ``socat`` pty pair).
 
 Each simulated drive has a device id, a register map (the same TOML data the driver
-loads, :mod:`hobsync.drivers.modbus_map`) and a :class:`~hobsync.simulators.drive_model.DriveModel`.
+loads, :mod:`hobsync.drivers.modbus.regmap`) and a :class:`~hobsync.simulators.drive_model.DriveModel`.
 pymodbus keeps the register words; the simulator's ``action`` hook runs before every
 request and
 
@@ -25,6 +25,13 @@ code, raise a drive ``fault`` code (alarm register), ``disconnect`` (the server 
 TCP connections drop; an RTU port goes silent) and ``restore``; ``clear`` removes the
 transport injections.  Requests for a device id the simulator does not have are not
 answered, as on a real RS-485 line (pymodbus 3.16 would answer them with exception 04).
+An error in the simulator's own code is kept in ``errors`` and raised by
+:meth:`ModbusDriveSimulator.check` (pymodbus would only log it).
+
+**Embedded** (:func:`embedded`, the ``modbus`` driver's
+:attr:`~hobsync.drivers.base.DriverFactory.simulator`): a simulator on 127.0.0.1 (a free
+port) for a machine profile's bus with ``simulate = true``, on a clock of its own that
+moves one period per cycle (:meth:`ModbusEmbedded.after_cycle`).
 
 Run as a process::
 
@@ -44,10 +51,10 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from pymodbus.constants import ExcCodes
 from pymodbus.framer import FramerType
@@ -55,17 +62,17 @@ from pymodbus.pdu import ModbusPDU
 from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from hobsync.drivers.modbus_map import (
-    FC_READ_HOLDING,
-    MODE_KEYS,
-    Register,
-    RegisterMap,
-    load_register_map,
-)
+from hobsync.drivers.base import SimAxis
+from hobsync.drivers.modbus.objects import FC_READ_HOLDING, FUNCTION_CODE_MASK
+from hobsync.drivers.modbus.regmap import MODE_KEYS, Register, RegisterMap, load_register_map
 
-from .drive_model import DriveModel, DriveModelParams, add_preset_option, preset_params
+from .drive_model import DriveModel, add_preset_option, params_for, preset_params
+from .drive_params import DriveModelParams
+from .embedded import ErrorLog, SimulatorAdapter
 
 GENERIC_MAP = Path(__file__).resolve().parent.parent / "profiles" / "drives" / "generic-modbus.toml"
+LOOPBACK = "127.0.0.1"
+DEFAULT_FAULT_CODE = 0x2310  #: the alarm an injected ``fault`` raises (CiA 301: overcurrent)
 TIMEOUT_START_S = 5.0  #: server start / stop
 REALTIME_STEP_S = 0.005  #: process mode: models are stepped at least this often
 _MODEL_MODE = {"csv": "csv", "profile_velocity": "pv"}
@@ -112,7 +119,7 @@ class SimulatedDrive:
             self.mode_key = next(k for k, m in MODE_KEYS.items() if m in self.map.modes)
 
 
-class ModbusDriveSimulator:
+class ModbusDriveSimulator(ErrorLog):
     """A Modbus server with simulated drives.  Use ``with`` or ``start()`` / ``stop()``.
 
     ``tcp=(host, port)`` (port 0 picks a free one: read :attr:`port`) or ``rtu=DEVICE``.
@@ -150,7 +157,7 @@ class ModbusDriveSimulator:
         self._thread: threading.Thread | None = None
         self._server: ModbusTcpServer | ModbusSerialServer | None = None
         self._ticker: asyncio.Task[None] | None = None
-        self.errors: list[BaseException] = []  #: exceptions inside the simulator's own code
+        self.errors: list[tuple[str, BaseException]] = []  #: (where, error) in the simulator's own code
 
     # -- convenience -----------------------------------------------------------------
     @classmethod
@@ -295,7 +302,7 @@ class ModbusDriveSimulator:
                 self._advance()
                 targets = [self.drives[device_id]] if device_id is not None else list(self.drives.values())
                 for d in targets:
-                    d.model.inject_fault(code or 0x2310)
+                    d.model.inject_fault(code or DEFAULT_FAULT_CODE)
             elif name == "exception":
                 if code not in {c.value for c in ExcCodes}:
                     raise ValueError(
@@ -319,7 +326,7 @@ class ModbusDriveSimulator:
         return None
 
     def _trace_pdu(self, sending: bool, pdu: ModbusPDU) -> ModbusPDU:
-        fc = pdu.function_code & 0x7F
+        fc = pdu.function_code & FUNCTION_CODE_MASK
         drive = self.drives.get(pdu.dev_id)
         with self._lock:
             if not sending:  # a request: log it (also the ones pymodbus itself refuses)
@@ -387,7 +394,7 @@ class ModbusDriveSimulator:
                 self._refresh(d, regs, start, registers)
             return None
         except Exception as exc:
-            self.errors.append(exc)
+            self.record_error(exc, f"device {d.device_id} action hook")
             return ExcCodes.DEVICE_FAILURE
 
     def _advance(self) -> None:
@@ -525,13 +532,47 @@ class PtyPair:
         self.close()
 
 
-@contextmanager
-def pty_pair() -> Iterator[PtyPair]:
-    pair = PtyPair()
-    try:
-        yield pair
-    finally:
-        pair.close()
+# -- embedded in a run ------------------------------------------------------------------
+
+
+class ModbusEmbedded(SimulatorAdapter):
+    """The embedded simulator of one ``modbus`` bus: a :class:`ModbusDriveSimulator` on
+    127.0.0.1 (a free port: :attr:`spec` is valid after :meth:`start`) with one drive per
+    present axis, each with its axis's register map; its clock is its own and moves one
+    period per :meth:`after_cycle`."""
+
+    def __init__(self, profile_spec: str, axes: list[SimAxis], run_id: str):
+        self.spec = profile_spec  #: ``tcp:127.0.0.1:PORT`` once started
+        self.clock_s = 0.0  #: the simulated drives' clock, s
+        params = {a.axis: params_for(a) for a in axes}
+        drives = [
+            SimulatedDrive(a.address, load_register_map(a.profile_path), DriveModel(params[a.axis]))
+            for a in axes
+            if a.present
+        ]
+        self.simulator: ModbusDriveSimulator = ModbusDriveSimulator(
+            drives, tcp=(LOOPBACK, 0), clock=self._clock
+        )
+        self.nodes: dict[str, Any] = {a.axis: self.simulator.drive(a.address) for a in axes if a.present}
+
+    def _clock(self) -> float:
+        return self.clock_s
+
+    def start(self) -> None:
+        super().start()
+        self.spec = f"tcp:{LOOPBACK}:{self.simulator.port}"
+
+    def after_cycle(self, period_s: float) -> None:
+        self.clock_s += period_s
+
+    def inject(self, name: str, **kw: Any) -> None:
+        """:meth:`ModbusDriveSimulator.inject` (the injections are per bus, not per node)."""
+        self.simulator.inject(name, **kw)
+
+
+def embedded(profile_spec: str, axes: list[SimAxis], run_id: str) -> ModbusEmbedded:
+    """The ``modbus`` driver's :data:`~hobsync.drivers.base.SimulatorFactory` (not started)."""
+    return ModbusEmbedded(profile_spec, axes, run_id)
 
 
 # -- process entry point ---------------------------------------------------------------
@@ -569,7 +610,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         while not stop.wait(0.5):
             if sim.errors:
-                print(f"simulator error: {sim.errors[-1]!r}", file=sys.stderr, flush=True)
+                where, exc = sim.errors[-1]
+                print(f"simulator error in {where}: {exc!r}", file=sys.stderr, flush=True)
                 sim.errors.clear()
     return 0
 

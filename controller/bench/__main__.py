@@ -83,7 +83,7 @@ def b_modbus(quick: bool) -> dict[str, Any]:
 
 def b_busload(quick: bool) -> dict[str, Any]:
     from hobsync.controller.busload import bus_loads
-    from hobsync.controller.profiles import builtin_dir, load_machine
+    from hobsync.controller.config.profiles import builtin_dir, load_machine
 
     out: dict[str, Any] = {}
     for p in sorted(builtin_dir("machines").glob("*.toml")):
@@ -103,7 +103,7 @@ def b_busload(quick: bool) -> dict[str, Any]:
 
 def b_runtime(quick: bool) -> dict[str, Any]:
     """The same job with setpoint and with actual-value coupling, in the same run."""
-    from hobsync.controller.profiles import load_job, resolve_path
+    from hobsync.controller.config.profiles import load_job, resolve_path
 
     from . import bench_runtime
 

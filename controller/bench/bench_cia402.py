@@ -1,6 +1,6 @@
 """Benchmark: sustained SYNC + RPDO + TPDO cycles per second on python-can ``virtual``.
 
-Master (:class:`hobsync.drivers.cia402.Cia402Bus` with N drives in CSV) and the CiA 402
+Master (:class:`hobsync.drivers.cia402.bus.Cia402Bus` with N drives in CSV) and the CiA 402
 simulator run in this one process.  Each cycle is unpaced: ``begin_cycle`` (wait for all
 TPDOs of the last SYNC) + ``read``/``write`` per axis + ``end_cycle`` (RPDOs, SYNC).  Per
 axis and cycle that is 2 RPDOs + 2 TPDOs (the shipped profile) and one shared SYNC; the
@@ -25,7 +25,8 @@ import time
 from pathlib import Path
 
 from hobsync.drivers.base import DriveSpec, Mode, Setpoint
-from hobsync.drivers.cia402 import Cia402Bus, Cia402Drive
+from hobsync.drivers.cia402 import Cia402Plugin
+from hobsync.drivers.cia402.bus import Cia402Bus
 from hobsync.simulators.cia402 import Cia402Simulator
 from hobsync.simulators.drive_model import DriveModelParams
 
@@ -39,11 +40,11 @@ def run_one(n_axes: int, cycles: int = 2000, cycle_s: float = 0.002, warmup: int
     nodes = list(range(1, n_axes + 1))
     loose = {"drive_consumer_ms": 5000, "master_consumer_ms": 5000}
     with Cia402Simulator(spec, nodes, params=DriveModelParams.hob_spindle()) as sim:
-        bus = Cia402Drive.create_bus(spec, {})
+        bus = Cia402Plugin.create_bus(spec, {})
         assert isinstance(bus, Cia402Bus)
         bus.open()
         drives = [
-            Cia402Drive.create_drive(DriveSpec(AXES[i], n, PROFILE, cycle_s, loose), bus)
+            Cia402Plugin.create_drive(DriveSpec(AXES[i], n, PROFILE, cycle_s, loose), bus)
             for i, n in enumerate(nodes)
         ]
         owner = object()

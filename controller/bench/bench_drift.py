@@ -17,7 +17,7 @@ import math
 from fractions import Fraction
 from typing import Any
 
-#: anchor case of ../shared/docs/reliability.md A3: hob 1000 rpm, 1 kHz cycle, 37 teeth
+#: the anchor case of the drift figure: hob 1000 rpm, 1 kHz cycle, 37 teeth (6/37 deg of table per cycle)
 HOB_RPM = 1000.0
 CYCLE_S = 0.001
 TEETH = 37

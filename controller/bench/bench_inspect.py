@@ -14,10 +14,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from hobsync.controller.config.profiles import builtin_dir, load_gear, load_hob
 from hobsync.controller.inspect import InspectionParams, inspect_record
 from hobsync.controller.inspect import synthetic as sy
-from hobsync.controller.profiles import builtin_dir, load_gear, load_hob
-from hobsync.controller.record_format import write_record
+from hobsync.controller.record.format import write_record
 
 
 def run(

@@ -1,4 +1,4 @@
-"""Benchmarks of the kinematics core (issue 2): setup sheet time, EGB compute per cycle.
+"""Benchmarks of the kinematics core: setup sheet time, EGB compute per cycle.
 
 Run: ``python -m hobsync.controller.bench.bench_kinematics``.  Wall-clock figures, so not
 a test; the report says on which machine they were taken.
@@ -13,9 +13,9 @@ from fractions import Fraction
 from typing import Any
 
 from hobsync.controller.bench import durations_s
+from hobsync.controller.config.profiles import builtin_dir, load_job
 from hobsync.controller.kinematics.egb import AxisScale, ElectronicGearbox
 from hobsync.controller.kinematics.setup_sheet import setup_sheet
-from hobsync.controller.profiles import builtin_dir, load_job
 
 
 def run(repeats: int = 200, egb_cycles: int = 200_000) -> dict[str, Any]:

@@ -29,8 +29,12 @@ from typing import Any
 
 from hobsync.controller.bench import durations_s
 from hobsync.drivers.base import DriveEvent, DriveSpec, Mode, Setpoint
-from hobsync.drivers.modbus import ModbusDrive, _Op
-from hobsync.drivers.modbus_map import FC_READ_HOLDING, FC_WRITE_MULTIPLE, FC_WRITE_SINGLE, rtu_cycle_s
+from hobsync.drivers.modbus import ModbusPlugin
+from hobsync.drivers.modbus.bus import ModbusBus
+from hobsync.drivers.modbus.drive import ModbusDrive
+from hobsync.drivers.modbus.objects import FC_READ_HOLDING, FC_WRITE_MULTIPLE, FC_WRITE_SINGLE
+from hobsync.drivers.modbus.regmap import rtu_cycle_s
+from hobsync.drivers.modbus.transport import Request
 from hobsync.simulators.modbus import GENERIC_MAP, ModbusDriveSimulator, PtyPair
 
 RTU_BAUD = 115200
@@ -65,19 +69,21 @@ def _bench_transport(transport: str, n: int) -> dict[str, Any]:
             sim.start()
             stack.callback(sim.stop)
             spec = f"rtu:{pty.b}:{RTU_BAUD}"
-        bus = ModbusDrive.create_bus(spec, {})
+        bus = ModbusPlugin.create_bus(spec, {})
+        assert isinstance(bus, ModbusBus)
         bus.open()
         stack.callback(bus.close)
         cycle_s = 0.02 if transport == "rtu" else 0.004
-        drive = ModbusDrive.create_drive(DriveSpec("B", 1, str(GENERIC_MAP), cycle_s), bus)
+        drive = ModbusPlugin.create_drive(DriveSpec("B", 1, str(GENERIC_MAP), cycle_s), bus)
+        assert isinstance(drive, ModbusDrive)
         drive.configure()
         rmap = drive.map
         events: list[DriveEvent] = []
         vt = rmap.register(rmap.control.velocity_target)
         mode = rmap.register(rmap.control.mode or "")
-        read = _Op(FC_READ_HOLDING, 0x0010, "bench read", count=6)
-        w06 = _Op(FC_WRITE_SINGLE, mode.address, "bench write mode", values=mode.encode(9))
-        w16 = _Op(FC_WRITE_MULTIPLE, vt.address, "bench write setpoint", values=vt.encode(1000))
+        read = Request(FC_READ_HOLDING, 0x0010, "bench read", count=6)
+        w06 = Request(FC_WRITE_SINGLE, mode.address, "bench write mode", values=mode.encode(9))
+        w16 = Request(FC_WRITE_MULTIPLE, vt.address, "bench write setpoint", values=vt.encode(1000))
 
         result: dict[str, Any] = {"spec": spec}
         result["fc03_read_6"] = _stats_us(_time(lambda: bus.transact(drive, read, events), n))

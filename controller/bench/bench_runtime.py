@@ -30,10 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from hobsync.controller.engine import SimClock
-from hobsync.controller.machine import MachineRuntime
-from hobsync.controller.profiles import Job, load_job, resolve_path
-from hobsync.controller.sequencer import JobRunner, RunOptions
+from hobsync.controller.config.profiles import Job, load_job, resolve_path
+from hobsync.controller.runtime.engine import SimClock
+from hobsync.controller.runtime.machine import MachineRuntime
+from hobsync.controller.runtime.runner import JobRunner, RunOptions
 
 DEFAULT_JOB = "example-spur"
 

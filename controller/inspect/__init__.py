@@ -1,6 +1,6 @@
 """Virtual gear inspection: the gear a run's recorded actual positions cut.
 
-``inspect_record(PATH)`` reads a run record (:mod:`hobsync.controller.record_format`),
+``inspect_record(PATH)`` reads a run record (:mod:`hobsync.controller.record.format`),
 envelopes the hob's recorded motion (:mod:`.envelope`), measures the cut gear like a
 gear-measuring machine (:mod:`.measure`) and grades it by ISO 1328-1:2013
 (:mod:`.iso1328`).  :mod:`.report` prints it and draws the charts; :mod:`.cli` is the
@@ -94,7 +94,7 @@ def inspect_arrays(
 ) -> Inspection:
     """Inspect record arrays and meta data (as :func:`read_record` returns them)."""
     params = params or InspectionParams()
-    from hobsync.controller.record_format import gear_and_hob
+    from hobsync.controller.record.format import gear_and_hob
 
     if gear is None or hob is None:
         gear, hob = gear_and_hob(meta, source)
@@ -120,7 +120,7 @@ def inspect_arrays(
 
 def inspect_record(path: str | Path, params: InspectionParams | None = None) -> Inspection:
     """Read, validate and inspect the record at ``path`` (bad input: ProfileError)."""
-    from hobsync.controller.record_format import read_record, record_files
+    from hobsync.controller.record.format import read_record, record_files
 
     arrays, meta = read_record(path)
     return inspect_arrays(arrays, meta, params, source=str(record_files(path)[0]))

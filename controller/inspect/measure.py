@@ -217,21 +217,25 @@ def form_radius_mm(gear: Gear, root_radius_mm: float) -> float:
     return math.sqrt(rb * rb + max(along, 0.0) ** 2)
 
 
-def measure_gear(
-    traj: Trajectory,
-    gear: Gear,
-    hob: Hob,
-    params: InspectionParams = InspectionParams(),
-    *,
-    face_z0_mm: float = 0.0,
-    tip_radius_mm: float | None = None,
-    commanded: Trajectory | None = None,
-) -> Measurement:
-    """Envelope ``traj`` and measure the gear it cut (see the module docstring)."""
-    t_start = time.perf_counter()
-    hm = HobModel.from_hob(hob)
+@dataclass(frozen=True)
+class _Layout:
+    """Where the flanks are evaluated: the rings (radius, z) of the envelope."""
+
+    root_r: float  #: the deepest radius the hob reached at mid-face, mm
+    feed_mm: float  #: axial feed per table turn seen in the motion, mm
+    r_form: float  #: form radius, mm
+    roll: np.ndarray  #: profile evaluation points as roll lengths, mm
+    radii: np.ndarray  #: ... as radii, mm
+    zs: np.ndarray  #: helix evaluation points, mm
+    z_mid: float  #: mid-face, mm
+    rings: list[tuple[float, float]]  #: (radius, z): the pitch ring, the profile, the helix
+
+
+def _layout(
+    traj: Trajectory, gear: Gear, hm: HobModel, params: InspectionParams, face_z0_mm: float, ra: float
+) -> _Layout:
+    """Depth and feed from the motion, then the profile and helix evaluation ranges."""
     rp, rb = gear.pitch_radius_mm, gear.base_radius_mm
-    ra = gear.tip_radius_mm if tip_radius_mm is None else tip_radius_mm
     b, mn = gear.face_width_mm, gear.normal_module_mm
     z_mid = face_z0_mm + b / 2.0
     # where the hob reached the reference circle at mid-face: depth, feed
@@ -263,25 +267,25 @@ def measure_gear(
         n_hel = params.helix_points_min
     zs = np.linspace(face_z0_mm + trim, face_z0_mm + b - trim, n_hel)
     rings = [(rp, z_mid)] + [(float(r), z_mid) for r in radii] + [(rp, float(z)) for z in zs]
-    n_rings = len(rings)
-    passages = envelope_passages(traj, hm, rings, params.envelope)
-    teeth, teeth_exact = count_teeth(passages, 0)
-    if abs(teeth_exact - teeth) > TEETH_WHOLE_TOL * teeth or teeth < 3:
-        raise InspectionError(
-            f"the motion does not index a whole number of teeth: "
-            f"{teeth_exact:.4f} tooth spaces per table turn"
-        )
+    return _Layout(root_r, feed_mm, r_form, roll, radii, zs, z_mid, rings)
+
+
+def _flank_angles(passages: Passages, lay: _Layout, teeth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(right, left, extremes): the flank angles of every ring and tooth, unwrapped and
+    ordered counter-clockwise (tooth i lies between tooth space i and i + 1), and the raw
+    gap extremes (lower, upper) per ring and space."""
+    n_rings, n_prof, n_hel = len(lay.rings), len(lay.radii), len(lay.zs)
     ext = _gap_extremes(passages, n_rings, teeth)
-    low, up = ext[0], ext[1]
+    low, up = ext[0].copy(), ext[1].copy()
     if np.isnan(up[0]).any() or np.isnan(low[0]).any():
         missing = int(np.isnan(up[0]).sum() + np.isnan(low[0]).sum())
         raise InspectionError(f"{missing} tooth-space flanks on the reference circle were never cut")
     low[0] = _align(low[0], up[0])
-    prof = slice(1, 1 + len(radii))
+    prof = slice(1, 1 + n_prof)
     up[prof], low[prof] = _align(up[prof], up[0]), _align(low[prof], low[0])
     # helix slices: unwrap outward from the one nearest mid-face
-    hel0 = 1 + len(radii)
-    mid = int(np.argmin(np.abs(zs - z_mid)))
+    hel0 = 1 + n_prof
+    mid = int(np.argmin(np.abs(lay.zs - lay.z_mid)))
     up[hel0 + mid], low[hel0 + mid] = _align(up[hel0 + mid], up[0]), _align(low[hel0 + mid], low[0])
     for step in (1, -1):
         j = mid + step
@@ -302,17 +306,17 @@ def measure_gear(
     up, low = up[:, o], low[:, o]
     right = up  # the upper boundary of space i is the right flank of tooth i
     left = np.concatenate([low[:, 1:], low[:, :1] + TWO_PI], axis=1)  # lower boundary of the next
-    # --- profile (mid-face), span ------------------------------------------------------------
-    alpha = np.arccos(rb / radii)
-    inv_r = np.tan(alpha) - alpha
-    base_r = right[prof] - inv_r[:, None]  # right flank: theta = theta0 + inv(alpha)
-    base_l = left[prof] + inv_r[:, None]  # left flank: theta = theta0 - inv(alpha)
-    e_pr = (-rb * (base_r - base_r.mean(axis=0)) * 1000.0).T
-    e_pl = (rb * (base_l - base_l.mean(axis=0)) * 1000.0).T
-    # --- helix at the reference circle --------------------------------------------------------
-    hel = slice(hel0, hel0 + n_hel)
+    return right, left, ext
+
+
+def _helix(gear: Gear, lay: _Layout, right: np.ndarray, left: np.ndarray) -> tuple[Any, ...]:
+    """Helix deviations at the reference circle and the measured helix:
+    (e_right, e_left, helix_deg, hand, lead)."""
+    rb, rp = gear.base_radius_mm, gear.pitch_radius_mm
+    n_prof, zs = len(lay.radii), lay.zs
+    hel = slice(1 + n_prof, 1 + n_prof + len(zs))
     c_nom = gear.c_mm_per_rad
-    twist = np.zeros(n_hel) if math.isinf(c_nom) else (zs - z_mid) / c_nom
+    twist = np.zeros(len(zs)) if math.isinf(c_nom) else (zs - lay.z_mid) / c_nom
     kappa_r = _line_fit(zs, right[hel].T)[0]
     kappa_l = _line_fit(zs, left[hel].T)[0]
     kappa = float(np.mean(np.r_[kappa_r, kappa_l]))
@@ -329,20 +333,15 @@ def measure_gear(
             TWO_PI / abs(kappa),
             math.copysign(beta_meas, kappa),
         )
-    # --- pitch (reference circle, mid-face) --------------------------------------------------
-    ideal = np.arange(teeth) * TWO_PI / teeth
+    return e_hr, e_hl, helix_deg, hand, lead
 
-    def pitch(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d = rp * (theta - ideal) * 1000.0
-        d = d - d.mean()
-        return d, d - np.roll(d, 1)
 
-    flanks: dict[str, FlankData] = {}
-    for name, e_p, e_h, th in (("right", e_pr, e_hr, right[0]), ("left", e_pl, e_hl, left[0])):
-        dev = _flank_deviations(e_p, roll, e_h, zs)
-        cum, single = pitch(th)
-        flanks[name] = FlankData(e_p, e_h, cum, single, *dev)
-    # --- thickness, span, runout --------------------------------------------------------------
+def _size(
+    gear: Gear, teeth: int, helix_deg: float, right: np.ndarray, left: np.ndarray, base_r: Any, base_l: Any
+) -> tuple[np.ndarray, int, np.ndarray, float, float]:
+    """(thickness, k, span, runout, ball radius / r_b): tooth thickness on the reference
+    circle, the span over k teeth, the radial runout over balls on the reference circle."""
+    rp, rb = gear.pitch_radius_mm, gear.base_radius_mm
     beta_r = math.radians(abs(helix_deg))
     thickness = rp * (left[0] - right[0]) * math.cos(beta_r)
     k_span = gear.span_teeth()
@@ -357,20 +356,46 @@ def measure_gear(
     eta = (np.roll(th0r, -1) + TWO_PI * (np.arange(teeth) == teeth - 1) - th0l) / 2.0
     centre = np.array([rb / math.cos(inv_inverse(max(ball - e, 0.0))) for e in eta])
     runout = float(np.ptp(centre) * 1000.0)
-    # --- tooth phase against the commanded motion ----------------------------------------------
-    phase = None
-    evals = passages.evaluations
-    if commanded is not None:
-        pc = envelope_passages(commanded, hm, rings[:1], params.envelope)
-        evals += pc.evaluations
-        ec = _gap_extremes(pc, 1, teeth)[1, 0]
-        act = _gap_extremes(passages, n_rings, teeth)[1, 0]
-        ok = np.isfinite(ec) & np.isfinite(act)
-        if ok.any():
-            d = act[ok] - ec[ok]
-            half = math.pi / teeth
-            d = np.mod(d + half, 2 * half) - half
-            phase = float(np.mean(d) * rp * 1000.0)
+    return thickness, k_span, span, runout, ball
+
+
+def _phase_um(
+    commanded: Trajectory | None,
+    hm: HobModel,
+    lay: _Layout,
+    params: InspectionParams,
+    ext_actual: np.ndarray,
+    teeth: int,
+    rp: float,
+) -> tuple[float | None, int]:
+    """The tooth phase of the cut against the commanded motion at the reference circle, µm
+    (None without a commanded motion), and the envelope evaluations it took."""
+    if commanded is None:
+        return None, 0
+    pc = envelope_passages(commanded, hm, lay.rings[:1], params.envelope)
+    ec = _gap_extremes(pc, 1, teeth)[1, 0]
+    act = ext_actual[1, 0]
+    ok = np.isfinite(ec) & np.isfinite(act)
+    if not ok.any():
+        return None, int(pc.evaluations)
+    d = act[ok] - ec[ok]
+    half = math.pi / teeth
+    d = np.mod(d + half, 2 * half) - half
+    return float(np.mean(d) * rp * 1000.0), int(pc.evaluations)
+
+
+def _report_tables(
+    gear: Gear,
+    k_span: int,
+    params: InspectionParams,
+    lay: _Layout,
+    ball: float,
+    passages: Passages,
+    evals_cmd: int,
+    traj: Trajectory,
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """The nominal values, the settings and the accounting of a measurement."""
+    rp, rb = gear.pitch_radius_mm, gear.base_radius_mm
     nominal = {
         "teeth": gear.teeth,
         "hand": "spur" if gear.is_spur else gear.hand.value,
@@ -384,24 +409,76 @@ def measure_gear(
     }
     settings = {
         "profile_points": params.profile_points,
-        "profile_range_roll_mm": [float(roll[0]), float(roll[-1])],
-        "profile_range_diameter_mm": [float(2 * radii[0]), float(2 * radii[-1])],
-        "form_diameter_mm": 2 * r_form,
-        "helix_points": n_hel,
-        "helix_range_z_mm": [float(zs[0]), float(zs[-1])],
-        "feed_mm_per_rev": feed_mm,
+        "profile_range_roll_mm": [float(lay.roll[0]), float(lay.roll[-1])],
+        "profile_range_diameter_mm": [float(2 * lay.radii[0]), float(2 * lay.radii[-1])],
+        "form_diameter_mm": 2 * lay.r_form,
+        "helix_points": len(lay.zs),
+        "helix_range_z_mm": [float(lay.zs[0]), float(lay.zs[-1])],
+        "feed_mm_per_rev": lay.feed_mm,
         "samples_per_passage": params.envelope.samples_per_passage,
         "golden_iterations": params.envelope.golden_iterations,
         "newton_iterations": params.envelope.newton_iterations,
         "ball_diameter_mm": 2 * ball * rb,
     }
     accounting = {
-        "rings": n_rings,
+        "rings": len(lay.rings),
         "passages": int(passages.k.size),
-        "flank_crossings": int(evals),
+        "flank_crossings": int(passages.evaluations + evals_cmd),
         "record_samples": int(traj.t_s.size),
-        "seconds": time.perf_counter() - t_start,
     }
+    return nominal, settings, accounting
+
+
+def measure_gear(
+    traj: Trajectory,
+    gear: Gear,
+    hob: Hob,
+    params: InspectionParams = InspectionParams(),
+    *,
+    face_z0_mm: float = 0.0,
+    tip_radius_mm: float | None = None,
+    commanded: Trajectory | None = None,
+) -> Measurement:
+    """Envelope ``traj`` and measure the gear it cut (see the module docstring)."""
+    t_start = time.perf_counter()
+    hm = HobModel.from_hob(hob)
+    rp, rb = gear.pitch_radius_mm, gear.base_radius_mm
+    ra = gear.tip_radius_mm if tip_radius_mm is None else tip_radius_mm
+    lay = _layout(traj, gear, hm, params, face_z0_mm, ra)
+    passages = envelope_passages(traj, hm, lay.rings, params.envelope)
+    teeth, teeth_exact = count_teeth(passages, 0)
+    if abs(teeth_exact - teeth) > TEETH_WHOLE_TOL * teeth or teeth < 3:
+        raise InspectionError(
+            f"the motion does not index a whole number of teeth: "
+            f"{teeth_exact:.4f} tooth spaces per table turn"
+        )
+    right, left, ext = _flank_angles(passages, lay, teeth)
+    # profile (mid-face): right flank theta = theta0 + inv(alpha), left theta0 - inv(alpha)
+    prof = slice(1, 1 + len(lay.radii))
+    alpha = np.arccos(rb / lay.radii)
+    inv_r = np.tan(alpha) - alpha
+    base_r = right[prof] - inv_r[:, None]
+    base_l = left[prof] + inv_r[:, None]
+    e_pr = (-rb * (base_r - base_r.mean(axis=0)) * 1000.0).T
+    e_pl = (rb * (base_l - base_l.mean(axis=0)) * 1000.0).T
+    e_hr, e_hl, helix_deg, hand, lead = _helix(gear, lay, right, left)
+    # pitch (reference circle, mid-face)
+    ideal = np.arange(teeth) * TWO_PI / teeth
+
+    def pitch(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d = rp * (theta - ideal) * 1000.0
+        d = d - d.mean()
+        return d, d - np.roll(d, 1)
+
+    flanks: dict[str, FlankData] = {}
+    for name, e_p, e_h, th in (("right", e_pr, e_hr, right[0]), ("left", e_pl, e_hl, left[0])):
+        dev = _flank_deviations(e_p, lay.roll, e_h, lay.zs)
+        cum, single = pitch(th)
+        flanks[name] = FlankData(e_p, e_h, cum, single, *dev)
+    thickness, k_span, span, runout, ball = _size(gear, teeth, helix_deg, right, left, base_r, base_l)
+    phase, evals_cmd = _phase_um(commanded, hm, lay, params, ext, teeth, rp)
+    nominal, settings, accounting = _report_tables(gear, k_span, params, lay, ball, passages, evals_cmd, traj)
+    accounting["seconds"] = time.perf_counter() - t_start
     return Measurement(
         teeth,
         teeth_exact,
@@ -412,12 +489,12 @@ def measure_gear(
         k_span,
         span,
         runout,
-        2 * root_r,
+        2 * lay.root_r,
         phase,
         flanks,
-        roll,
-        radii,
-        zs,
+        lay.roll,
+        lay.radii,
+        lay.zs,
         nominal,
         settings,
         accounting,

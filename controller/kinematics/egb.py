@@ -105,11 +105,6 @@ class AxisScale:
         per = float(self.counts_per_unit) / (2 * math.pi) if self.rotary else float(self.counts_per_unit)
         return self.direction * per * value
 
-    def from_counts(self, counts: int) -> float:
-        """Drive counts to machine value (rad or mm)."""
-        per = float(self.counts_per_unit) / (2 * math.pi) if self.rotary else float(self.counts_per_unit)
-        return self.direction * counts / per
-
 
 @dataclass(frozen=True)
 class ElectronicGearbox:

@@ -94,23 +94,9 @@ class InvoluteHelicoid:
         """``R_b sin(lambda_b) = C cos(lambda_b)``, finite for spur gears too."""
         return self.base_radius_mm * math.sin(self.base_lead_angle_rad)
 
-    def lead_angle_at(self, radius_mm: float) -> float:
-        """Lead angle of the helix at ``radius_mm``: ``tan(lambda) = C / r`` (5.15), signed."""
-        if self.is_spur:
-            return self.base_lead_angle_rad
-        return math.atan(self.c_mm_per_rad / radius_mm)
-
     def normal_base_pitch_mm(self, teeth: int) -> float:
         """The normal distance between adjacent flanks, ``(2 pi / N) C cos(lambda_b)`` (5.3)."""
         return 2.0 * math.pi / teeth * abs(self.rb_sin_lb())
-
-    def point(self, phi1: float, phi2: float, phi20: float = 0.0) -> tuple[float, float, float]:
-        """A point of the surface (1.3) in its own right-handed frame, mm."""
-        rb = self.base_radius_mm
-        x = rb * (math.cos(phi1) - (phi2 - phi1) * math.sin(phi1))
-        y = rb * (math.sin(phi1) + (phi2 - phi1) * math.cos(phi1))
-        z = 0.0 if self.is_spur else self.c_mm_per_rad * (phi2 - phi20)
-        return (x, y, z)
 
     def normal(self, phi1: float) -> tuple[float, float, float]:
         """The unit normal (2.8): (sin phi1 sin lb, -cos phi1 sin lb, cos lb)."""

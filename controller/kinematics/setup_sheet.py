@@ -34,6 +34,82 @@ def _lead(x: float) -> float | None:
     return None if math.isinf(x) else x
 
 
+def _gear_section(gear: Gear, k_span: int) -> dict[str, Any]:
+    g = gear.helicoid
+    return {
+        "teeth": gear.teeth,
+        "hand": "spur" if gear.is_spur else gear.hand.value,
+        "pitch_radius_mm": gear.pitch_radius_mm,
+        "base_radius_mm": gear.base_radius_mm,
+        "tip_radius_mm": gear.tip_radius_mm,
+        "root_radius_mm": gear.root_radius_mm,
+        "lead_mm": _lead(gear.lead_mm),
+        "c_mm_per_rad": _lead(g.c_mm_per_rad),
+        "transverse_module_mm": gear.transverse_module_mm,
+        "transverse_pressure_angle_deg": _deg(gear.transverse_pressure_angle_rad),
+        "base_lead_angle_deg": _deg(g.base_lead_angle_rad),
+        "pitch_lead_angle_deg": _deg(gear.pitch_lead_angle_rad),
+        "base_helix_angle_deg": _deg(g.base_helix_angle_rad),
+        "normal_tooth_thickness_mm": gear.normal_tooth_thickness_mm,
+        "span_teeth": k_span,
+        "span_mm": gear.span_mm(k_span),
+    }
+
+
+def _hob_section(hob: Hob) -> dict[str, Any]:
+    t = hob.helicoid
+    return {
+        "starts": hob.starts,
+        "hand": hob.hand.value,
+        "lead_mm": hob.lead_mm,
+        "c_mm_per_rad": t.c_mm_per_rad,
+        "lead_angle_deg": _deg(hob.lead_angle_rad),
+        "base_radius_mm": hob.base_radius_mm,
+        "base_lead_angle_deg": _deg(t.base_lead_angle_rad),
+        "transverse_pressure_angle_deg": _deg(hob.transverse_pressure_angle_rad),
+    }
+
+
+def _shop_section(
+    gear: Gear, hob: Hob, shaft_angle_rad: float, d: float, k_span: int, resharpen_mm: float | None
+) -> dict[str, Any]:
+    """The Sec. 5 examples: backlash, infeed from a span error, a wrong shaft angle, a
+    resharpened hob."""
+    wrong = generated_thickness(gear, hob, shaft_angle_rad + math.radians(EXAMPLE_SIGMA_ERROR_DEG), d)
+    right = generated_thickness(gear, hob, shaft_angle_rad, d)
+    backlash = backlash_gear_rad(gear, hob, EXAMPLE_DELTA_D_MM)
+    resharp_d = resharpen_mm if resharpen_mm is not None else 0.5
+    rs = resharpened_hob(gear, hob, hob.outside_diameter_mm - 2 * resharp_d)
+    return {
+        "backlash": {
+            "delta_center_distance_mm": EXAMPLE_DELTA_D_MM,
+            "gear_rotation_rad": backlash,
+            "normal_thickness_change_mm": thickness_change_mm(gear, backlash),
+        },
+        "infeed_from_span": {
+            "span_error_mm": EXAMPLE_SPAN_ERROR_MM,
+            "infeed_correction_mm": infeed_from_span_mm(gear, gear.span_mm(k_span) + EXAMPLE_SPAN_ERROR_MM),
+        },
+        "wrong_shaft_angle": {
+            "shaft_angle_error_deg": EXAMPLE_SIGMA_ERROR_DEG,
+            "normal_thickness_change_mm": wrong.normal_thickness_mm - right.normal_thickness_mm,
+            "profile": "involute of the same base cylinder; ratio unchanged",
+        },
+        "resharpened_hob": {
+            "new_outside_diameter_mm": rs.new_outside_diameter_mm,
+            "new_pitch_diameter_mm": rs.new_pitch_diameter_mm,
+            "lead_angle_deg": _deg(rs.lead_angle_rad),
+            "old_lead_angle_deg": _deg(rs.old_lead_angle_rad),
+            "ratio_unchanged": rs.ratio_unchanged,
+            "recommended_shaft_angle_deg": abs(_deg(rs.recommended_shaft_angle_rad)),
+            "recommended_swivel_angle_deg": _deg(rs.recommended_swivel_angle_rad),
+            "recommended_center_distance_mm": rs.recommended_center_distance_mm,
+            "unchanged_sigma_center_distance_mm": rs.unchanged_sigma_center_distance_mm,
+            "unchanged_sigma_thickness_error_mm": rs.unchanged_sigma_thickness_error_mm,
+        },
+    }
+
+
 def setup_sheet(
     gear: Gear,
     hob: Hob,
@@ -44,11 +120,10 @@ def setup_sheet(
 ) -> dict[str, Any]:
     rel = hobbing_relation(gear, hob)
     pp = rel.pitch
-    g, t = gear.helicoid, hob.helicoid
     d = design_center_distance_mm(gear, hob)
     cr = contact_ratio(
-        g,
-        t,
+        gear.helicoid,
+        hob.helicoid,
         rel.shaft_angle_rad,
         gear.teeth,
         work_tip_radius_mm=gear.tip_radius_mm,
@@ -58,11 +133,6 @@ def setup_sheet(
     )
     b_sign = hob_rotation_sign(method, feed)
     k_span = gear.span_teeth()
-    wrong = generated_thickness(gear, hob, rel.shaft_angle_rad + math.radians(EXAMPLE_SIGMA_ERROR_DEG), d)
-    right = generated_thickness(gear, hob, rel.shaft_angle_rad, d)
-    backlash = backlash_gear_rad(gear, hob, EXAMPLE_DELTA_D_MM)
-    resharp_d = resharpen_mm if resharpen_mm is not None else 0.5
-    rs = resharpened_hob(gear, hob, hob.outside_diameter_mm - 2 * resharp_d)
     table_sign = (1 if rel.k_b > 0 else -1) * b_sign
     return {
         "ratio": {
@@ -92,62 +162,7 @@ def setup_sheet(
         "feed_direction": feed.value,
         "hob_rotation": "positive" if b_sign > 0 else "negative",
         "table_rotation": "positive" if table_sign > 0 else "negative",
-        "gear": {
-            "teeth": gear.teeth,
-            "hand": "spur" if gear.is_spur else gear.hand.value,
-            "pitch_radius_mm": gear.pitch_radius_mm,
-            "base_radius_mm": gear.base_radius_mm,
-            "tip_radius_mm": gear.tip_radius_mm,
-            "root_radius_mm": gear.root_radius_mm,
-            "lead_mm": _lead(gear.lead_mm),
-            "c_mm_per_rad": _lead(g.c_mm_per_rad),
-            "transverse_module_mm": gear.transverse_module_mm,
-            "transverse_pressure_angle_deg": _deg(gear.transverse_pressure_angle_rad),
-            "base_lead_angle_deg": _deg(g.base_lead_angle_rad),
-            "pitch_lead_angle_deg": _deg(gear.pitch_lead_angle_rad),
-            "base_helix_angle_deg": _deg(g.base_helix_angle_rad),
-            "normal_tooth_thickness_mm": gear.normal_tooth_thickness_mm,
-            "span_teeth": k_span,
-            "span_mm": gear.span_mm(k_span),
-        },
-        "hob": {
-            "starts": hob.starts,
-            "hand": hob.hand.value,
-            "lead_mm": hob.lead_mm,
-            "c_mm_per_rad": t.c_mm_per_rad,
-            "lead_angle_deg": _deg(hob.lead_angle_rad),
-            "base_radius_mm": hob.base_radius_mm,
-            "base_lead_angle_deg": _deg(t.base_lead_angle_rad),
-            "transverse_pressure_angle_deg": _deg(hob.transverse_pressure_angle_rad),
-        },
-        "shop": {
-            "backlash": {
-                "delta_center_distance_mm": EXAMPLE_DELTA_D_MM,
-                "gear_rotation_rad": backlash,
-                "normal_thickness_change_mm": thickness_change_mm(gear, backlash),
-            },
-            "infeed_from_span": {
-                "span_error_mm": EXAMPLE_SPAN_ERROR_MM,
-                "infeed_correction_mm": infeed_from_span_mm(
-                    gear, gear.span_mm(k_span) + EXAMPLE_SPAN_ERROR_MM
-                ),
-            },
-            "wrong_shaft_angle": {
-                "shaft_angle_error_deg": EXAMPLE_SIGMA_ERROR_DEG,
-                "normal_thickness_change_mm": wrong.normal_thickness_mm - right.normal_thickness_mm,
-                "profile": "involute of the same base cylinder; ratio unchanged",
-            },
-            "resharpened_hob": {
-                "new_outside_diameter_mm": rs.new_outside_diameter_mm,
-                "new_pitch_diameter_mm": rs.new_pitch_diameter_mm,
-                "lead_angle_deg": _deg(rs.lead_angle_rad),
-                "old_lead_angle_deg": _deg(rs.old_lead_angle_rad),
-                "ratio_unchanged": rs.ratio_unchanged,
-                "recommended_shaft_angle_deg": abs(_deg(rs.recommended_shaft_angle_rad)),
-                "recommended_swivel_angle_deg": _deg(rs.recommended_swivel_angle_rad),
-                "recommended_center_distance_mm": rs.recommended_center_distance_mm,
-                "unchanged_sigma_center_distance_mm": rs.unchanged_sigma_center_distance_mm,
-                "unchanged_sigma_thickness_error_mm": rs.unchanged_sigma_thickness_error_mm,
-            },
-        },
+        "gear": _gear_section(gear, k_span),
+        "hob": _hob_section(hob),
+        "shop": _shop_section(gear, hob, rel.shaft_angle_rad, d, k_span, resharpen_mm),
     }

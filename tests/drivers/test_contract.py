@@ -1,9 +1,9 @@
 """One contract, every (driver, simulator) pair: the behaviour drivers/base.py promises.
 
 Like python-can's back2back tests, the same test class runs against each pair.  The pairs
-come from the pair modules next to this file, one per driver family:
+come from the pair modules of the test helpers, one per driver family:
 
-* ``tests/drivers/pair_cia402.py`` and ``tests/drivers/pair_modbus.py`` each define
+* ``tests/helpers/pair_cia402.py`` and ``tests/helpers/pair_modbus.py`` each define
   ``make_pairs() -> list[tuple[str, Callable[[], ContextManager[Pair]]]]``.
 * Entering a factory's context manager yields an object with ``bus`` (an opened
   :class:`~hobsync.drivers.base.Bus`), ``drive`` (an UNCONFIGURED
@@ -25,9 +25,8 @@ All checks count cycles (simulated time), never wall-clock time.
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import math
-import sys
 import traceback
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager
@@ -40,7 +39,7 @@ from hobsync.controller.errors import CommandOwnershipError, DriveError, DriveFa
 from hobsync.drivers.base import Actuals, DriveEvent, EventKind, Lifecycle, Mode, Setpoint
 from hobsync.simulators.drive_model import shortest_int32_diff
 
-HERE = Path(__file__).resolve().parent
+HELPERS = Path(__file__).resolve().parents[1] / "helpers"
 PAIR_MODULES = ("pair_cia402", "pair_modbus")
 
 TIMEOUT_CYCLE_S = 1.0  #: bound on one begin_cycle wait (only reached when data is missing)
@@ -51,13 +50,7 @@ SETTLE_S = 0.4  #: simulated time allowed for a velocity step to settle
 
 # -- pair discovery --------------------------------------------------------------------
 def _load_pair_module(name: str) -> Any:
-    path = HERE / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"hobsync_contract_{name}", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses and pickling look modules up there
-    spec.loader.exec_module(module)
-    return module
+    return importlib.import_module(f"tests.helpers.{name}")
 
 
 def _broken(message: str) -> Callable[[], AbstractContextManager[Any]]:
@@ -70,20 +63,20 @@ def _broken(message: str) -> Callable[[], AbstractContextManager[Any]]:
 def _collect_pairs() -> list[Any]:
     params = []
     for name in PAIR_MODULES:
-        if not (HERE / f"{name}.py").exists():
-            reason = f"tests/drivers/{name}.py does not exist yet (no pairs from that driver family)"
+        if not (HELPERS / f"{name}.py").exists():
+            reason = f"tests/helpers/{name}.py does not exist yet (no pairs from that driver family)"
             params.append(pytest.param(None, id=f"{name}-missing", marks=pytest.mark.skip(reason=reason)))
             continue
         try:
             pairs = _load_pair_module(name).make_pairs()
         except Exception:
             message = (
-                f"tests/drivers/{name}.py failed to import or make_pairs() failed:\n{traceback.format_exc()}"
+                f"tests/helpers/{name}.py failed to import or make_pairs() failed:\n{traceback.format_exc()}"
             )
             params.append(pytest.param(_broken(message), id=f"{name}-broken"))
             continue
         if not pairs:
-            message = f"tests/drivers/{name}.py: make_pairs() returned no pairs"
+            message = f"tests/helpers/{name}.py: make_pairs() returned no pairs"
             params.append(pytest.param(_broken(message), id=f"{name}-empty"))
         for pair_id, factory in pairs:
             params.append(pytest.param(factory, id=str(pair_id)))

@@ -16,9 +16,8 @@ from canopen.profiles.p402 import BaseNode402
 from hobsync.simulators.cia402 import DEFAULT_EDS, Cia402Simulator
 from hobsync.simulators.cia402_eds import render_eds
 from hobsync.simulators.drive_model import DriveModelParams
+from tests.helpers.pair_cia402 import ROS2_EDS
 
-REPO = Path(__file__).resolve().parents[2]
-ROS2_EDS = REPO.parent / "shared" / "data" / "eds" / "ros2_canopen-cia402_slave.eds"
 NODE = 7
 _n = itertools.count()
 
@@ -66,7 +65,7 @@ def test_shipped_eds_equals_the_generated_one() -> None:
 def test_stock_basenode402_enable_csv_quick_stop_and_fault_reset(stock: tuple) -> None:
     sim, net, node = stock
     simnode = sim.nodes[NODE]
-    node.nmt.state = "PRE-OPERATIONAL"  # drive-stack pitfall 3: setup asserts on the NMT state
+    node.nmt.state = "PRE-OPERATIONAL"  # BaseNode402's setup asserts on the NMT state
     node.setup_402_state_machine()  # reads our PDO mapping by SDO
     assert 0x6041 in node.tpdo_values and 0x6040 in node.rpdo_pointers
     node.nmt.state = "OPERATIONAL"
@@ -153,9 +152,6 @@ def test_simulator_heartbeat_consumer_applies_abort_connection(stock: tuple) -> 
     assert simnode.emcy_sent[-1] == 0x8130
 
 
-@pytest.mark.skipif(
-    not ROS2_EDS.is_file(), reason=f"external EDS absent: {ROS2_EDS} (../shared not checked out)"
-)
 def test_simulator_runs_from_the_external_ros2_eds(channel: str) -> None:
     sim = Cia402Simulator(f"virtual:{channel}", [NODE], eds=str(ROS2_EDS))
     sim.start()

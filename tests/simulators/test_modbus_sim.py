@@ -15,7 +15,7 @@ import pytest
 from pymodbus.client import ModbusTcpClient
 from pymodbus.exceptions import ModbusIOException
 
-from hobsync.drivers.modbus_map import load_register_map
+from hobsync.drivers.modbus.regmap import load_register_map
 from hobsync.simulators.drive_model import DriveModel
 from hobsync.simulators.modbus import GENERIC_MAP, ModbusDriveSimulator, SimulatedDrive
 

@@ -1,0 +1,7 @@
+"""``python -m hobsync.controller``: the ``hobsync`` command line."""
+
+import sys
+
+from hobsync.controller.cli import main
+
+sys.exit(main())

@@ -1,0 +1,51 @@
+"""``hobsync check FILE...``: validate profiles of any kind (exit 2 with every problem),
+and ``hobsync profiles``: list the built-in ones."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from hobsync.controller.errors import ProfileError
+
+from .common import EXIT_OK, console
+
+
+def register(sub: Any) -> None:
+    c = sub.add_parser("check", help="validate profiles (every problem, exit 2)")
+    c.add_argument("files", nargs="+")
+    c.set_defaults(handler=cmd_check)
+    p = sub.add_parser("profiles", help="list the built-in profiles")
+    p.set_defaults(handler=cmd_profiles)
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from hobsync.controller.config.profiles import check_file
+
+    problems = []
+    con = console()
+    for name in args.files:
+        try:
+            kind = check_file(name)
+            con.print(f"ok  {name} ({kind})")
+        except ProfileError as exc:
+            problems.extend(exc.problems)
+    if problems:
+        raise ProfileError(problems)
+    return EXIT_OK
+
+
+def cmd_profiles(args: argparse.Namespace) -> int:
+    from rich.table import Table
+
+    from hobsync.controller.config.loader import builtin_dir, builtin_profiles
+
+    t = Table(title="Built-in profiles")
+    t.add_column("kind")
+    t.add_column("name")
+    t.add_column("file")
+    for kind, names in builtin_profiles().items():
+        for n in names:
+            t.add_row(kind, n, str(builtin_dir(kind) / f"{n}.toml"))
+    console().print(t)
+    return EXIT_OK

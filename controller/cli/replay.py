@@ -1,0 +1,53 @@
+"""``hobsync replay RECORD [--plot F.png]``: the summary (and plots) of a run record again,
+from the record alone.  Exit 0 when the recorded run completed, 1 when it stopped."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from hobsync.controller.errors import UsageError
+
+from .common import EXIT_FAULT, EXIT_OK, check_output_path, console
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("replay", help="summary and plot of a run record")
+    p.add_argument("record", help="NAME, NAME.npz or NAME.events.jsonl")
+    p.add_argument("--plot", metavar="FILE.png")
+    p.set_defaults(handler=cmd_replay)
+
+
+def load_record(path: Any) -> tuple[dict[str, np.ndarray], dict[str, Any], list[dict[str, Any]]]:
+    from hobsync.controller.record.recorder import load
+
+    if path is None:
+        raise UsageError("the run left no record")
+    return load(path)
+
+
+def show_record(
+    con: Any,
+    arrays: dict[str, np.ndarray],
+    meta: dict[str, Any],
+    events: list[dict[str, Any]],
+    *,
+    title: str,
+    plot_path: str | None,
+) -> None:
+    """Print the summary table; write the plot when asked (a record of 2 cycles or more)."""
+    from hobsync.controller.record.summary import plot, summary_text
+
+    con.print(summary_text(arrays, meta, events, title=title))
+    if plot_path and arrays["t_s"].size >= 2:
+        plot(arrays, plot_path, title=title)
+        con.print(f"plot: {plot_path}")
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    check_output_path("--plot", args.plot)
+    arrays, meta, events = load_record(args.record)
+    show_record(console(), arrays, meta, events, title=str(args.record), plot_path=args.plot)
+    return EXIT_OK if meta.get("result", {}).get("completed") else EXIT_FAULT

@@ -1,0 +1,144 @@
+"""``hobsync setup JOB`` or ``hobsync setup --gear G --hob H [--json]``: the setup sheet
+(:mod:`hobsync.controller.kinematics.setup_sheet`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from hobsync.controller.errors import UsageError
+
+from .common import EXIT_OK, console
+
+
+def register(sub: Any) -> None:
+    s = sub.add_parser("setup", help="print the setup sheet of a job or a gear/hob pair")
+    s.add_argument("job", nargs="?", help="job profile (path or built-in name)")
+    s.add_argument("--gear", help="gear profile (path or built-in name)")
+    s.add_argument("--hob", help="hob profile (path or built-in name)")
+    s.add_argument("--method", choices=("climb", "conventional"), default="climb")
+    s.add_argument("--feed", choices=("down", "up"), default="down")
+    s.add_argument("--json", action="store_true", help="machine-readable output")
+    s.set_defaults(handler=cmd_setup)
+
+
+def cmd_setup(args: argparse.Namespace) -> int:
+    from hobsync.controller.config.profiles import load_gear, load_hob, load_job, resolve_path
+    from hobsync.controller.kinematics.hobbing import FeedDirection, Method, hobbing_relation
+    from hobsync.controller.kinematics.setup_sheet import setup_sheet
+
+    if args.job:
+        job = load_job(resolve_path(args.job, "jobs"))
+        gear, hob, method, feed = job.gear, job.hob, job.method, job.feed_direction
+        title = f"{job.file}: {job.name}"
+    else:
+        if not (args.gear and args.hob):
+            raise UsageError("give JOB.toml, or both --gear and --hob")
+        gear = load_gear(resolve_path(args.gear, "gears"))
+        hob = load_hob(resolve_path(args.hob, "hobs"))
+        hobbing_relation(gear, hob)  # KinematicsError -> exit 2 with both numbers
+        method, feed = Method(args.method), FeedDirection(args.feed)
+        title = f"{args.gear} + {args.hob}"
+    sheet = setup_sheet(gear, hob, method=method, feed=feed)
+    if args.json:
+        print(json.dumps(sheet, indent=2))
+    else:
+        _print_sheet(title, sheet)
+    return EXIT_OK
+
+
+def _print_sheet(title: str, s: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    def f(x: Any, nd: int = 4) -> str:
+        if x is None:
+            return "inf (spur)"
+        if isinstance(x, float):
+            return f"{x:.{nd}f}"
+        return str(x)
+
+    t = Table(title=f"Setup sheet: {title}", show_lines=False)
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    t.add_column("source")
+    for r in [*_geometry_rows(s, f), *_shop_rows(s)]:
+        t.add_row(*r)
+    console().print(t)
+
+
+def _geometry_rows(s: dict[str, Any], f: Any) -> list[tuple[str, str, str]]:
+    g, h = s["gear"], s["hob"]
+    return [
+        ("table : hob ratio (exact)", s["ratio"]["exact"], "N'/N, sign per docs/sign-conventions.md"),
+        (
+            "(1.11) omega'/omega  vs  N/N'",
+            f"{s['ratio']['eq_1_11']:.9f} vs {s['ratio']['teeth_over_starts']:.9f}",
+            "(1.11), (5.2)",
+        ),
+        (
+            "normal base pitch gear / hob, mm",
+            f"{s['normal_base_pitch_mm']:.6f} / {s['hob_normal_base_pitch_mm']:.6f}",
+            "(5.3)",
+        ),
+        ("differential, rad per mm of Z", f"{s['differential_rad_per_mm']:.9f}", "(1.20) -1/C"),
+        ("shift, rad per mm of Y", f"{s['shift_rad_per_mm']:.9f}", "(1.21) -K_B/C'"),
+        ("shaft angle Sigma, deg", f(s["shaft_angle_deg"]), "(5.17)"),
+        ("swivel angle A, deg", f(s["swivel_angle_deg"]), "machine A"),
+        ("centre distance, mm", f(s["center_distance_mm"]), "(5.11) + x m_n"),
+        ("contact case", f"{s['contact_case']} (Theorem {s['contact_theorem']})", "Table I"),
+        ("contact ratio (gear/hob mesh)", f(s["contact_ratio"], 3), "(5.3)"),
+        (
+            "hob / table rotation",
+            f"{s['hob_rotation']} / {s['table_rotation']}",
+            f"{s['method']}, feed {s['feed_direction']}",
+        ),
+        ("gear pitch radius, mm", f(g["pitch_radius_mm"]), "(5.13)"),
+        ("gear base radius, mm", f(g["base_radius_mm"]), "(1.3)"),
+        ("gear lead, mm", f(g["lead_mm"], 3), "2 pi C"),
+        ("gear transverse pressure angle, deg", f(g["transverse_pressure_angle_deg"]), "|phi1|"),
+        (
+            "gear base / pitch lead angle, deg",
+            f"{g['base_lead_angle_deg']:.4f} / {g['pitch_lead_angle_deg']:.4f}",
+            "(1.12), (5.15)",
+        ),
+        (f"span W_{g['span_teeth']}, mm", f(g["span_mm"]), "base tangent length"),
+        (
+            "hob lead, mm / lead angle, deg",
+            f"{h['lead_mm']:.4f} / {h['lead_angle_deg']:.4f}",
+            "asin(z0 m_n / d0)",
+        ),
+        (
+            "hob base radius, mm / base lead angle, deg",
+            f"{h['base_radius_mm']:.4f} / {h['base_lead_angle_deg']:.4f}",
+            "(1.12)",
+        ),
+    ]
+
+
+def _shop_rows(s: dict[str, Any]) -> list[tuple[str, str, str]]:
+    sh = s["shop"]
+    return [
+        (
+            f"backlash for dD = {sh['backlash']['delta_center_distance_mm']} mm",
+            f"{sh['backlash']['normal_thickness_change_mm'] * 1000:.2f} um",
+            "(5.28)",
+        ),
+        (
+            f"infeed for span +{sh['infeed_from_span']['span_error_mm']} mm",
+            f"{sh['infeed_from_span']['infeed_correction_mm']:.4f} mm",
+            "(5.28) on W_k",
+        ),
+        (
+            f"Sigma wrong by {sh['wrong_shaft_angle']['shaft_angle_error_deg']} deg",
+            f"{sh['wrong_shaft_angle']['normal_thickness_change_mm'] * 1000:.2f} um thickness",
+            "Sec. 5 example",
+        ),
+        (
+            f"hob resharpened to d_a = {sh['resharpened_hob']['new_outside_diameter_mm']:.2f} mm",
+            f"lead angle {sh['resharpened_hob']['lead_angle_deg']:.4f} deg, "
+            f"A = {sh['resharpened_hob']['recommended_swivel_angle_deg']:.4f} deg, "
+            f"D = {sh['resharpened_hob']['recommended_center_distance_mm']:.4f} mm",
+            "ratio unchanged",
+        ),
+    ]

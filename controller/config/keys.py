@@ -1,0 +1,179 @@
+"""The declared keys of every gear, hob, machine and job profile: one source of truth for
+the validation (:class:`~hobsync.controller.config.collector.Collector`), the key tables of
+the profile READMEs (:mod:`hobsync.controller.config.describe`) and the docs.
+
+Each :class:`Key` carries its type, whether it is required or its default, its rule (a
+named :class:`~hobsync.controller.config.collector.Rule` with its bounds), its unit and a
+line of documentation.
+"""
+
+from __future__ import annotations
+
+from .collector import NON_NEGATIVE, POSITIVE, Key, Range, Values
+
+HANDS = ("right", "left")
+
+
+def _extends() -> Key:
+    return Key("str", required=False, doc="a profile of the same kind to start from")
+
+
+GEAR_KEYS: dict[str, Key] = {
+    "extends": _extends(),
+    "name": Key("str", required=False, default="", doc="free text"),
+    "normal_module_mm": Key("float", rule=POSITIVE, unit="mm", doc="normal module m_n"),
+    "teeth": Key("int", rule=Range(lo=1), doc="number of teeth z"),
+    "helix_angle_deg": Key(
+        "float",
+        rule=Range(-90, 90, lo_open=True, hi_open=True),
+        unit="deg",
+        doc="helix angle at the reference circle; 0 = spur",
+    ),
+    "hand": Key("str", choices=HANDS, doc='"right" or "left" (ignored for spur gears)'),
+    "normal_pressure_angle_deg": Key(
+        "float", rule=Range(0, 45, lo_open=True, hi_open=True), unit="deg", doc="alpha_n"
+    ),
+    "face_width_mm": Key("float", rule=POSITIVE, unit="mm", doc="face width b"),
+    "profile_shift": Key(
+        "float", required=False, default=0.0, unit="modules", doc="profile shift coefficient x"
+    ),
+    "tip_diameter_mm": Key(
+        "float", required=False, rule=POSITIVE, unit="mm", doc="default d + 2 m_n (1 + x)"
+    ),
+    "root_diameter_mm": Key(
+        "float", required=False, rule=POSITIVE, unit="mm", doc="default d - 2 m_n (1.25 - x)"
+    ),
+}
+
+HOB_KEYS: dict[str, Key] = {
+    "extends": _extends(),
+    "name": Key("str", required=False, default=""),
+    "starts": Key("int", rule=Range(lo=1, note="(starts = 0 is no hob)"), doc="threads z0"),
+    "normal_module_mm": Key("float", rule=POSITIVE, unit="mm"),
+    "normal_pressure_angle_deg": Key("float", rule=Range(0, 45, lo_open=True, hi_open=True), unit="deg"),
+    "pitch_diameter_mm": Key("float", rule=POSITIVE, unit="mm", doc="reference diameter d0"),
+    "outside_diameter_mm": Key("float", rule=POSITIVE, unit="mm", doc="tip diameter d_a0"),
+    "hand": Key("str", choices=HANDS),
+    "length_mm": Key("float", rule=POSITIVE, unit="mm"),
+    "lead_angle_deg": Key(
+        "float", required=False, rule=Range(0, 45, lo_open=True), unit="deg", doc="checked if given"
+    ),
+}
+
+MACHINE_KEYS: dict[str, Key] = {
+    "extends": _extends(),
+    "name": Key("str"),
+    "description": Key("str", required=False, default=""),
+    "cycle_ms": Key(
+        "float", required=False, default=2.0, rule=Range(0.25, 100), unit="ms", doc="engine period"
+    ),
+    "coupling": Key("str", required=False, default="setpoint", choices=("setpoint", "actual")),
+}
+
+BUS_KEYS: dict[str, Key] = {
+    "driver": Key("str", doc="driver name in the hobsync.drivers entry-point group (cia402, modbus)"),
+    "spec": Key(
+        "str", doc="python-can spec (virtual:NAME, socketcan:can0, udp_multicast:GROUP) or tcp:/rtu:"
+    ),
+    "bitrate_bps": Key("int", required=False, default=1_000_000, rule=POSITIVE, unit="bit/s"),
+    "simulate": Key("bool", required=False, default=False, doc="start embedded drive simulators on this bus"),
+}
+
+AXIS_KEYS: dict[str, Key] = {
+    "bus": Key("str", doc="name of a [buses.NAME] table"),
+    "address": Key("int", rule=Range(1, 247), doc="CANopen node id (1-127) or Modbus device id (1-247)"),
+    "drive": Key("str", doc="drive profile: built-in name or relative path (profiles/drives/)"),
+    "kind": Key("str", choices=("rotary", "linear")),
+    "counts_per_rev": Key("int", rule=POSITIVE, unit="counts", doc="encoder counts per motor revolution"),
+    "reduction": Key("int_pair", required=False, default=[1, 1], doc="[motor revs, axis revs] (exact)"),
+    "lead_mm": Key(
+        "float", required=False, rule=POSITIVE, unit="mm", doc="linear axes: axis mm per axis-side screw rev"
+    ),
+    "direction": Key("int", required=False, default=1, rule=Values((1, -1))),
+    "max_speed": Key("float", rule=POSITIVE, unit="rpm or mm/min", doc="rpm (rotary) or mm/min (linear)"),
+    "max_accel": Key(
+        "float", rule=POSITIVE, unit="rev/s^2 or mm/s^2", doc="rev/s^2 (rotary) or mm/s^2 (linear)"
+    ),
+    "min_position": Key("float", required=False, unit="deg or mm", doc="soft limit"),
+    "max_position": Key("float", required=False, unit="deg or mm", doc="soft limit"),
+    "sim_model": Key(
+        "str", required=False, choices=("hob_spindle", "table", "linear"), doc="simulator preset"
+    ),
+}
+
+MONITOR_KEYS: dict[str, Key] = {
+    "sync_fine_um": Key(
+        "float",
+        required=False,
+        default=2.0,
+        rule=POSITIVE,
+        unit="µm",
+        doc="in-sync window at the pitch circle",
+    ),
+    "sync_coarse_um": Key(
+        "float", required=False, default=10.0, rule=POSITIVE, unit="µm", doc="window held during a stop"
+    ),
+    "sync_retract_um": Key(
+        "float", required=False, default=30.0, rule=POSITIVE, unit="µm", doc="beyond this: stop and retract"
+    ),
+    "max_data_age_cycles": Key("int", required=False, default=3, rule=POSITIVE, unit="cycles"),
+    "max_overruns": Key(
+        "int", required=False, default=5, rule=POSITIVE, doc="consecutive late cycles before a stop"
+    ),
+}
+
+JOB_KEYS: dict[str, Key] = {
+    "extends": _extends(),
+    "name": Key("str", required=False, default=""),
+    "gear": Key("str", doc="gear profile"),
+    "hob": Key("str", doc="hob profile"),
+    "machine": Key("str", doc="machine profile"),
+    "method": Key("str", required=False, default="climb", choices=("climb", "conventional")),
+    "feed_direction": Key("str", required=False, default="down", choices=("down", "up")),
+    "clearance_mm": Key(
+        "float", required=False, rule=POSITIVE, unit="mm", doc="radial retract clearance, default 2.25 m_n"
+    ),
+    "blank_diameter_mm": Key(
+        "float", required=False, rule=POSITIVE, unit="mm", doc="default: the gear's tip diameter"
+    ),
+    "hob_shift_mm": Key(
+        "float", required=False, default=0.0, unit="mm", doc="hob shift Y for the first part"
+    ),
+    "shift_between_parts_mm": Key("float", required=False, default=0.0, unit="mm"),
+    "parts": Key("int", required=False, default=1, rule=POSITIVE),
+    "phase_deg": Key(
+        "float", required=False, unit="deg", doc="stored tooth-gap phase of a pre-cut gear (C at a gap)"
+    ),
+}
+
+CUT_KEYS: dict[str, Key] = {
+    "name": Key("str", required=False, default=""),
+    "depth_mm": Key("float", rule=POSITIVE, unit="mm", doc="radial depth below the blank's tip"),
+    "feed_mm_per_rev": Key("float", rule=POSITIVE, unit="mm/rev", doc="axial feed per work revolution"),
+    "hob_speed_rpm": Key("float", rule=POSITIVE, unit="rpm"),
+    "method": Key("str", required=False, choices=("climb", "conventional")),
+    "feed_direction": Key("str", required=False, choices=("down", "up")),
+}
+
+CROWNING_KEYS: dict[str, Key] = {
+    "amount_um": Key("float", rule=NON_NEGATIVE, unit="µm", doc="lead crowning C_beta per flank"),
+}
+TAPER_KEYS: dict[str, Key] = {"angle_deg": Key("float", rule=Range(-10, 10), unit="deg")}
+DIAGONAL_KEYS: dict[str, Key] = {
+    "shift_per_feed": Key("float", unit="mm/mm", doc="mm of Y per mm of Z (diagonal hobbing)")
+}
+
+#: every declared table: (profile kind folder, table heading, keys), in README order
+TABLES: tuple[tuple[str, str, dict[str, Key]], ...] = (
+    ("gears", "[gear]", GEAR_KEYS),
+    ("hobs", "[hob]", HOB_KEYS),
+    ("machines", "[machine]", MACHINE_KEYS),
+    ("machines", "[buses.NAME]", BUS_KEYS),
+    ("machines", "[axes.L]", AXIS_KEYS),
+    ("machines", "[monitor]", MONITOR_KEYS),
+    ("jobs", "[job]", JOB_KEYS),
+    ("jobs", "[[cuts]]", CUT_KEYS),
+    ("jobs", "[crowning]", CROWNING_KEYS),
+    ("jobs", "[taper]", TAPER_KEYS),
+    ("jobs", "[diagonal]", DIAGONAL_KEYS),
+)

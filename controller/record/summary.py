@@ -1,0 +1,143 @@
+"""What a run record says: sync-error statistics, the summary table, the plots.
+
+Used by ``hobsync run`` (after the run, from the record it wrote), ``hobsync replay`` and
+the service.  Everything is computed from the record's arrays and meta alone
+(:mod:`hobsync.controller.record.format`), so a summary of a replayed record equals the one
+printed when it was made.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .format import COUPLING_STATES, PHASE_CODES
+
+
+def summarize(values_um: Any, r_p_mm: float | None = None) -> dict[str, float]:
+    """RMS, p99 and max of ``|e|`` in µm (and arcsec when ``r_p_mm`` is given)."""
+    a = np.abs(np.asarray(values_um, dtype=float))
+    if a.size == 0:
+        out = {"n": 0, "rms_um": 0.0, "p99_um": 0.0, "max_um": 0.0}
+    else:
+        out = {
+            "n": int(a.size),
+            "rms_um": float(np.sqrt(np.mean(a**2))),
+            "p99_um": float(np.percentile(a, 99)),
+            "max_um": float(a.max()),
+        }
+    if r_p_mm:
+        k = 1e-3 / r_p_mm * 180.0 / math.pi * 3600.0
+        for key in ("rms", "p99", "max"):
+            out[f"{key}_arcsec"] = out[f"{key}_um"] * k
+    return out
+
+
+def summarize_record(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> dict[str, Any]:
+    """Sync-error figures of a record: steady cutting (axial pass, engaged, not stopping)
+    and every coupled cycle; µm at the pitch circle and arcsec of the table."""
+    e = arrays["sync_error_um"]
+    engaged = arrays.get("coupling", np.zeros_like(e)) == COUPLING_STATES.index("engaged")
+    stopping = arrays.get("stopping", np.zeros_like(e)) > 0
+    cutting = (arrays.get("phase", np.zeros_like(e)) == PHASE_CODES["cut"]) & engaged & ~stopping
+    coupled = arrays.get("coupling", np.zeros_like(e)) != COUPLING_STATES.index("disengaged")
+    gear = meta.get("gear", {})
+    r_p = (
+        gear.get("normal_module_mm", 0)
+        * gear.get("teeth", 0)
+        / 2
+        / math.cos(math.radians(gear.get("helix_angle_deg", 0)))
+    )
+    t = arrays["t_s"]
+    return {
+        "time_s": float(t[-1] - t[0]) if t.size else 0.0,
+        "cycles": int(t.size),
+        "cutting": summarize(e[cutting], r_p or None),
+        "coupled": summarize(e[coupled], r_p or None),
+        "stop": summarize(e[stopping & coupled], r_p or None),
+    }
+
+
+def summary_text(
+    arrays: dict[str, np.ndarray], meta: dict[str, Any], events: list[dict[str, Any]], *, title: str
+) -> Any:
+    from rich.table import Table
+
+    s = summarize_record(arrays, meta)
+    t = Table(title=f"hobsync run: {title}")
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    t.add_row(
+        "time (wall clock)" if meta.get("realtime") else "time (simulated clock)",
+        f"{s['time_s']:.3f} s, {s['cycles']} cycles of {meta.get('cycle_s', 0) * 1e3:g} ms",
+    )
+    for key, label in (
+        ("cutting", "steady cutting"),
+        ("coupled", "all coupled cycles"),
+        ("stop", "during the stop"),
+    ):
+        d = s[key]
+        if d["n"]:
+            t.add_row(
+                f"sync error, {label}: RMS / p99 / max",
+                f"{d['rms_um']:.3f} / {d['p99_um']:.3f} / {d['max_um']:.3f} µm  "
+                f"({d.get('rms_arcsec', 0):.2f} / {d.get('p99_arcsec', 0):.2f} / "
+                f'{d.get("max_arcsec", 0):.2f}")',
+            )
+    faults = [e for e in events if e.get("kind") in ("alarm", "fault", "error")]
+    stops = [e for e in events if e.get("kind") == "stop"]
+    result = meta.get("result", {})
+    t.add_row("result", "completed" if result.get("completed") else f"stopped: {result.get('stop_reason')}")
+    if meta.get("dry_run"):
+        t.add_row("dry run", "yes: X stayed clear of the blank, nothing was cut")
+    if meta.get("infeed_correction_mm"):
+        span = meta.get("measured_span_mm")
+        t.add_row(
+            "measure-and-correct: last cut's X",
+            f"{meta['infeed_correction_mm']:+.4f} mm" + (f" (measured span {span:g} mm)" if span else ""),
+        )
+    if result.get("homed"):
+        t.add_row("homed by the drives", ", ".join(result["homed"]))
+    if result.get("phase_measured_deg") is not None:
+        t.add_row("tooth-gap phase measured (sensor)", f"{result['phase_measured_deg']:.6f} deg")
+    if result.get("phase_deg") is not None:
+        t.add_row("tooth-gap phase obtained (job.phase_deg)", f"{result['phase_deg']:.6f} deg")
+    t.add_row("faults / alarms", str(len(faults)) if faults else "none")
+    for e in faults[:10]:
+        t.add_row(f"  t = {e.get('t_s', 0):.3f} s {e.get('axis', '') or ''}", str(e.get("message", ""))[:100])
+    for e in stops[-2:]:
+        t.add_row("  stop", str(e.get("message", ""))[:100])
+    return t
+
+
+def plot(arrays: dict[str, np.ndarray], path: str, *, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = arrays["t_s"]
+    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
+    a1.plot(t, arrays["sync_error_um"], lw=0.8)
+    a1.set_ylabel("sync error at pitch circle, µm")
+    a1.grid(True)
+    a1.set_title(title)
+    for axis, scale, unit in (
+        ("B", 1 / 6.0, "rpm"),
+        ("C", 1 / 6.0, "rpm"),
+        ("X", 60.0, "mm/min"),
+        ("Z", 60.0, "mm/min"),
+        ("Y", 60.0, "mm/min"),
+    ):
+        key = f"vel_{axis}"
+        if key in arrays:
+            a2.plot(t, arrays[key] * scale, lw=0.8, label=f"{axis} ({unit})")
+    a2.set_ylabel("actual velocity")
+    a2.set_xlabel("t, s")
+    a2.legend(loc="upper right", fontsize=8)
+    a2.grid(True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

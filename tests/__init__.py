@@ -1,0 +1,1 @@
+"""The hobsync test suite."""
