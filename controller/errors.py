@@ -47,7 +47,12 @@ class ProfileError(HobsyncError):
         self.problems = list(problems)
         n = len(self.problems)
         files = {p.file for p in self.problems}
-        kind = "records" if files and all(f.endswith((".npz", ".jsonl")) for f in files) else "profiles"
+        if files and all(f.endswith((".npz", ".jsonl", ".part", ".part.meta.json")) for f in files):
+            kind = "records"
+        elif files and all(f.startswith("(") for f in files):
+            kind = "arguments"
+        else:
+            kind = "profiles"
         head = f"{n} problem{'s' if n != 1 else ''} in the {kind}:"
         super().__init__("\n".join([head, *(f"  - {p}" for p in self.problems)]))
 

@@ -71,6 +71,9 @@ class Capabilities:
     min_cycle_s: float  #: shortest cycle the drive (and its transport) supports
     velocity_feedforward: bool  #: CSP accepts a velocity feed-forward (0x60B1 mapped)
     position_bits: int = 32  #: width of the drive's position register (wraps modulo 2**bits)
+    #: the drive takes :attr:`Setpoint.stop_decel_counts_per_s2` every cycle (CiA 402: 0x6085
+    #: mapped in an RPDO), so its own quick stop and fault reaction ramp down at it
+    stop_ramp: bool = False
 
 
 @dataclass(frozen=True)
@@ -95,6 +98,12 @@ class Setpoint:
     position_counts: int | None = None
     velocity_counts_per_s: int = 0
     quick_stop: bool = False  #: request the drive's own quick stop (0x605A reaction)
+    #: the deceleration of the drive's own quick stop and fault reaction from now on
+    #: (CiA 402 0x6085), counts/s^2; None: unchanged.  The controller sets it every cycle so
+    #: that the coupled axes, stopping on their own (a fault of the drive, a lost master),
+    #: all reach standstill in the same time from their present speeds and so keep the ratio.
+    #: Honoured only by drives whose ``Capabilities.stop_ramp`` is True.
+    stop_decel_counts_per_s2: int | None = None
 
 
 class EventKind(enum.Enum):
@@ -105,6 +114,11 @@ class EventKind(enum.Enum):
     STALE_DATA = "stale_data"  #: TPDO / read-back age exceeded its limit
     BUS = "bus"  #: bus state (error passive, bus-off, disconnect)
     RETRY = "retry"  #: a transport retry happened (Modbus)
+    #: a frame or answer that breaks the protocol but leaves the drive usable: a malformed
+    #: EMCY, a frame on one of our own COB-IDs that we did not send (a foreign SYNC, a
+    #: second master), a write echo naming another register.  ``error`` is set; the
+    #: controller stops the machine, synchronized (the drive can still be commanded).
+    PROTOCOL = "protocol"
 
 
 @dataclass(frozen=True)
@@ -415,6 +429,40 @@ class EmbeddedSimulator(ABC):
         """``DriveSpec.options`` the master's drives need against this simulator (e.g. looser
         wall-clock heartbeat timeouts when not in lockstep)."""
         return {}
+
+    #: the :attr:`Fault.kind` values :meth:`inject` understands
+    fault_kinds: frozenset[str] = frozenset()
+
+    def inject(self, fault: Fault) -> None:
+        """Inject ``fault`` now (a bench operator rehearsing faults, a test).  Raises
+        ValueError for a kind not in :attr:`fault_kinds` or an address with no node."""
+        raise ValueError(f"this simulator injects no faults (asked for {fault.kind!r})")
+
+
+#: every kind of :class:`Fault` (``hobsync run --fault``); a simulator offers a subset
+FAULT_KINDS: tuple[str, ...] = (
+    "drive-fault",  #: params: code (int); the drive faults with this error code (EMCY)
+    "heartbeat-stop",  #: the node stops its heartbeat
+    "bus-off",  #: the node goes bus-off (silent), then recovers after params["ms"] (default 300)
+    "nmt",  #: params: command = stop | preop | reset | reset-comm: a foreign NMT command
+    "emcy-garbage",  #: a malformed (3-byte) EMCY from the node
+    "short-pdo",  #: params: pdo = rpdo1 | rpdo2 | tpdo1 | tpdo2: a 4-byte frame on its COB-ID
+    "foreign-sync",  #: SYNC frames from a second master (params: count, default 3)
+    "drop-frames",  #: params: count: the node drops that many of its frames (PDOs / answers)
+)
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault to inject into an embedded simulator.  ``nodes``: the node / device
+    addresses it applies to (several at once for a double fault); empty with
+    ``all_nodes`` for every node, empty otherwise for faults of the bus itself
+    (``foreign-sync``)."""
+
+    kind: str
+    nodes: tuple[int, ...] = ()
+    all_nodes: bool = False
+    params: dict[str, Any] = field(default_factory=dict)
 
 
 SimulatorFactory = Callable[[str, list[SimAxis], str], EmbeddedSimulator]

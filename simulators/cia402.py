@@ -26,9 +26,11 @@ master's thread calls :meth:`Cia402Simulator.pump`, which reads every frame wait
 simulator's python-can bus and dispatches it through canopen exactly as the receive
 thread would (so a SYNC steps the drives and sends their TPDOs), then runs what is due on
 the simulator's clock: the heartbeat producers (canopen's NMT heartbeat, its periodic task
-scheduled on that clock instead of a python-can thread), the heartbeat consumers (0x1016)
-and the time-based injections (``bus_off``, ``delay_tpdo``, ``slow_sdo``).  Time is then the
-master's clock, ``now_s()``; otherwise it is ``time.monotonic()``.
+scheduled on that clock instead of a python-can thread), the heartbeat consumers (0x1016),
+the nodes' own clocks (no SYNC) and the time-based injections (``bus_off``, ``delay_tpdo``,
+``slow_sdo``).  Time is then the master's clock, ``now_s()``; otherwise it is
+``time.monotonic()``.  The SYNCs of one pump came at one simulated instant (a second
+master's burst and ours): each node steps once for them.
 
 Fault injection, :meth:`SimNode.inject <hobsync.simulators.cia402_faults.FaultInjection.inject>`:
 ``fault`` (any code, optionally persistent), ``drop_tpdo``/``drop_rpdo`` (next N frames, or
@@ -37,9 +39,19 @@ all; of every PDO or of one PDO number), ``delay_tpdo`` (send TPDOs late),
 ``disconnect`` (silent for good), ``slow_sdo`` (answer SDO late), ``error_frame`` (put a
 CAN error frame on the bus: bus-off or error passive), ``clear`` (end all injections).
 
+Robustness (:mod:`hobsync.simulators.cia402_node`, :mod:`hobsync.simulators.cia402_nmt`):
+a malformed frame is ignored as a CiA 301 device ignores it (an RPDO of the wrong length
+with EMCY 0x8210 / 0x8220, a SYNC too long with 0x8240), never raised; NMT commands from
+anyone act as CiA 301 says (stop, pre-operational, reset node / communication with the
+boot-up message and the object dictionary reset); a node that leaves OPERATIONAL with its
+power stage on applies 0x6007, so its motor stops on its 0x6085 ramp; and a node keeps its
+own time when SYNC stops (the watchdog thread, or the pump in lockstep, steps it), so its
+fault reaction runs to standstill after the master died.
+
 **Embedded** (:func:`embedded`, the ``cia402`` driver's
 :attr:`~hobsync.drivers.base.DriverFactory.simulator`): the simulator of a machine
-profile's bus with ``simulate = true``, one node per present axis.
+profile's bus with ``simulate = true``, one node per present axis; it injects every
+:data:`~hobsync.drivers.base.FAULT_KINDS` kind (:mod:`hobsync.simulators.cia402_inject`).
 """
 
 from __future__ import annotations
@@ -58,17 +70,20 @@ from typing import Any
 import can
 import canopen
 
-from hobsync.drivers.base import LockstepPeer, SimAxis
+from hobsync.drivers.base import Fault, LockstepPeer, SimAxis
 from hobsync.drivers.cia402 import objects as o
 from hobsync.drivers.cia402.busspec import parse_bus_spec
 from hobsync.drivers.cia402.transport import (
+    ECHO,
     NOTIFIER_POLL_S,
+    PASS,
     CobIdFilterListener,
     drain,
     pause_notifier,
     resume_notifier,
 )
 
+from .cia402_inject import KINDS, ThirdParty, inject
 from .cia402_node import SimNode
 from .drive_model import add_preset_option, params_for, preset_params
 from .drive_params import DriveModelParams
@@ -151,7 +166,7 @@ class Cia402Simulator(ErrorLog):
         self._timer_seq = itertools.count()
         self.network = _SimNetwork(self)
         self.network.NOTIFIER_CYCLE = NOTIFIER_POLL_S  # receive-thread poll: bounds the time close() takes
-        self.listener = CobIdFilterListener(self.network, self._is_own, self._on_exception)
+        self.listener = CobIdFilterListener(self.network, self._screen, self._on_exception)
         self.network.listeners = [self.listener]
         ids = list(node_ids)
         if not ids or len(set(ids)) != len(ids) or not all(1 <= n <= o.NODE_ID_MASK for n in ids):
@@ -168,8 +183,11 @@ class Cia402Simulator(ErrorLog):
         self._stop = threading.Event()
         self._watchdog: threading.Thread | None = None
 
-    def _is_own(self, cob_id: int) -> bool:
-        return cob_id in self._own
+    def _screen(self, msg: can.Message) -> str:
+        """A frame on a COB-ID one of our nodes produces is its echo or someone else's:
+        a drive does not listen to its own COB-IDs.  The rest goes to the nodes, which
+        check each frame's length themselves."""
+        return ECHO if msg.arbitration_id in self._own else PASS
 
     def refresh_own_cob_ids(self) -> None:
         own: set[int] = set()
@@ -229,19 +247,24 @@ class Cia402Simulator(ErrorLog):
 
     def _move_heartbeats(self) -> None:
         """(lock held) Restart every running heartbeat producer through ``send_periodic``,
-        which picks the clock; restamp the consumers' last-seen times on the new clock."""
+        which picks the clock; restamp the consumers' last-seen times and the nodes' own
+        clocks on the new clock (the time base changes: no time passes in the switch)."""
         now = self.now_s()
         for node in self.nodes.values():
             nmt = node.local.nmt
             if getattr(nmt, "_send_task", None) is not None:  # canopen NmtSlave internals (2.4)
                 nmt.start_heartbeat(nmt._heartbeat_time_ms)
-            if node._master_hb_s is not None:
-                node._master_hb_s = now
+            node.restamp_clock(now)
 
     def pump(self) -> None:
         """Lockstep: dispatch every frame received so far (on this thread), then run the
         timers, heartbeat producers and consumers due at ``now_s()``."""
         drain(self.network, self.listener)
+        with self.lock:  # the SYNCs of this instant: one step each node
+            frames = [(node, node.flush_syncs()) for node in self.nodes.values()]
+        for node, tpdos in frames:
+            for cob_id, payload in tpdos:
+                node.send_tpdo(cob_id, payload)
         now = self.now_s()
         timers = self._timers
         while timers and timers[0][0] <= now + 1e-9:
@@ -314,7 +337,14 @@ class Cia402Simulator(ErrorLog):
 class Cia402Embedded(SimulatorAdapter):
     """The embedded simulator of one ``cia402`` bus: a :class:`Cia402Simulator` with one
     node per present axis.  A ``virtual:NAME`` spec becomes ``virtual:NAME-RUN_ID`` (runs in
-    one process never share a channel); other interfaces keep the profile's spec."""
+    one process never share a channel); other interfaces keep the profile's spec.
+
+    :meth:`inject` takes every kind of :data:`~hobsync.drivers.base.FAULT_KINDS`
+    (:mod:`hobsync.simulators.cia402_inject`); the frames "from someone else" come from a
+    python-can bus object of the adapter's own on the same channel (:attr:`third_party`),
+    opened by :meth:`start`."""
+
+    fault_kinds = frozenset(KINDS)
 
     def __init__(self, profile_spec: str, axes: list[SimAxis], run_id: str):
         interface, channel = parse_bus_spec(profile_spec)
@@ -324,6 +354,22 @@ class Cia402Embedded(SimulatorAdapter):
         ids = [a.address for a in present]
         self.simulator: Cia402Simulator = Cia402Simulator(self.spec, ids, params=params)
         self.nodes: dict[str, Any] = {a.axis: self.simulator.nodes[a.address] for a in present}
+        self.third_party = ThirdParty(self.simulator.interface, self.simulator.channel)
+
+    def start(self) -> None:
+        super().start()
+        self.third_party.open()
+
+    def stop(self) -> None:
+        try:
+            self.third_party.close()
+        finally:
+            super().stop()
+
+    def inject(self, fault: Fault) -> None:
+        """Inject ``fault`` now (:func:`hobsync.simulators.cia402_inject.inject`); ValueError
+        for an unknown kind or parameter, a bad value or an address with no node."""
+        inject(self.simulator, self.third_party, fault)
 
     @property
     def lockstep_peer(self) -> LockstepPeer:

@@ -13,7 +13,7 @@ fields it declares.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hobsync.drivers.base import Mode
 from hobsync.drivers.cia402 import objects as o
@@ -55,6 +55,14 @@ class Cia402Device:
     _fault_latched: int
     _persistent_fault: bool
     _no_rpdo_syncs: int
+    _stop_decel: int  #: 0x6085 latched, counts/s^2
+    _app_reset_pending: bool
+
+    if TYPE_CHECKING:  # provided by SimNode
+
+        def _set_stop_decel(self, counts_per_s2: int) -> None: ...
+        def _apply_stop_decel(self) -> None: ...
+        def _reset_application(self) -> None: ...
 
     # -- objects the model provides ------------------------------------------------------
     def _live_value(self, index: int) -> int | None:
@@ -75,6 +83,8 @@ class Cia402Device:
             return m.position_demand_counts
         if index == o.ERROR_REGISTER:
             return self.error_register()
+        if index == o.QUICK_STOP_DECELERATION:
+            return self._stop_decel
         return None
 
     def error_code(self) -> int:
@@ -111,6 +121,8 @@ class Cia402Device:
                     self._set_mode(value)
             elif index in self._targets:
                 self._targets[index] = value
+            elif index == o.QUICK_STOP_DECELERATION:
+                self._set_stop_decel(value)
         if o.CONTROLWORD in values:
             self._apply_controlword()
 
@@ -138,13 +150,18 @@ class Cia402Device:
         if self.state is SState.OPERATION_ENABLED:
             self.model.set_mode(MODE_NAMES.get(code, "off"))
 
-    def _step(self, period_s: float) -> None:
-        """One SYNC period: targets to the model, state reactions, model step, faults."""
+    def _step(self, period_s: float, own_clock: bool = False) -> None:
+        """One SYNC period: targets to the model, state reactions, model step, faults.
+        ``own_clock``: no new target for this period (no SYNC, or a SYNC without a new
+        target): CSP goes on at its velocity offset, CSV / PV keep their target velocity."""
         m = self.model
         if self.state is SState.OPERATION_ENABLED:
             mode = MODE_NAMES.get(self.mode_code)
             if mode == "csp":
-                m.set_csp_target(self._targets[o.TARGET_POSITION], self._targets[o.VELOCITY_OFFSET])
+                if own_clock:
+                    m.extrapolate_csp_target(period_s)
+                else:
+                    m.set_csp_target(self._targets[o.TARGET_POSITION], self._targets[o.VELOCITY_OFFSET])
             elif mode == "csv":
                 m.set_csv_target(self._targets[o.TARGET_VELOCITY])
             elif mode == "pv":
@@ -157,6 +174,11 @@ class Cia402Device:
             self._set_state(SState.SWITCH_ON_DISABLED, TRANSITION_QUICK_STOP_DONE)
         if self.state is SState.FAULT_REACTION_ACTIVE and not m.fault_reaction_active:
             self._set_state(SState.FAULT, 14)
+        self._apply_stop_decel()
+        if self._app_reset_pending and (
+            not m.power_stage_on or (self.state is SState.QUICK_STOP_ACTIVE and m.target_reached)
+        ):
+            self._reset_application()
 
     # -- state machine -------------------------------------------------------------------
     def _set_state(self, state: SState, transition: int) -> None:
@@ -204,5 +226,5 @@ class Cia402Device:
 
     def _emcy(self, code: int, register: int) -> None:
         self.emcy_sent.append(code)
-        if not self.silent:
+        if not self.silent and self.local.nmt.state != "STOPPED":  # CiA 301: no EMCY in STOPPED
             self.local.emcy.send(code, register)

@@ -23,7 +23,9 @@ TPDO2     velocity actual 0x606C i32, error code 0x603F u16            6
 ========  ==========================================================  =====
 
 All four are synchronous (transmission type 1: RPDOs applied and TPDOs sent on every
-SYNC).  PDO 3 and 4 exist but are disabled (COB-ID bit 31).
+SYNC).  PDO 3 and 4 exist but are disabled (COB-ID bit 31).  The quick-stop deceleration
+0x6085 (counts/s^2, PDO-mappable: the lean profile sends it in RPDO2) defaults to the drive
+model's ramp (:data:`QUICK_STOP_DECELERATION_DEFAULT`).
 """
 
 from __future__ import annotations
@@ -33,10 +35,14 @@ from dataclasses import dataclass
 
 from hobsync.drivers.cia402 import objects as o
 
+from .drive_params import DriveModelParams, decel_counts_per_s2
+
 # CiA 301 data types
 INT8, INT16, INT32 = o.INTEGER8, o.INTEGER16, o.INTEGER32
 UINT8, UINT16, UINT32, VSTRING = o.UNSIGNED8, o.UNSIGNED16, o.UNSIGNED32, o.VISIBLE_STRING
 
+#: 0x6085 default, counts/s^2: the drive model's quick-stop ramp at its encoder resolution
+QUICK_STOP_DECELERATION_DEFAULT = decel_counts_per_s2(DriveModelParams())
 VENDOR_ID = 0x00000E5C  #: unregistered, for the simulator only
 PRODUCT_CODE = 0x00000402
 REVISION = 0x00010000
@@ -224,6 +230,11 @@ def _drive_objects() -> list[Obj]:
             Var("Velocity actual value", INT32, "ro", "0", pdo=True),
         ),
         Obj(o.TARGET_POSITION, "Target position", Var("Target position", INT32, "rw", "0", pdo=True)),
+        Obj(
+            o.QUICK_STOP_DECELERATION,
+            "Quick stop deceleration",
+            Var("Quick stop deceleration", UINT32, "rw", f"{QUICK_STOP_DECELERATION_DEFAULT}", pdo=True),
+        ),
         Obj(o.HOMING_METHOD, "Homing method", Var("Homing method", INT8, "rw", "35")),
         Obj(o.VELOCITY_OFFSET, "Velocity offset", Var("Velocity offset", INT32, "rw", "0", pdo=True)),
         Obj(

@@ -45,6 +45,7 @@ class NodeHost(Protocol):
 
     lock: threading.RLock
     running: bool
+    lockstep: bool  #: a master's thread pumps the simulator on a simulated clock
 
     @property
     def network(self) -> canopen.Network: ...

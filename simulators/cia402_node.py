@@ -4,16 +4,25 @@
 
 * RPDOs are latched on reception and applied at the next SYNC (transmission types
   1..240; types 254/255 apply at once); the model is stepped one SYNC period per SYNC
-  (0x1006, or 0x60C2 when the EDS has no 0x1006), and the TPDOs are encoded from the model
-  and sent on SYNC (every N-th SYNC for type N);
+  (0x1006, or 0x60C2 when the EDS has no 0x1006) -- in lockstep the SYNCs of one pump (one
+  simulated instant, e.g. a second master's burst and ours) are one step -- and the TPDOs are encoded
+  from the model and sent on SYNC (every N-th SYNC for type N); a SYNC without a new CSP
+  target moves the target on by the velocity offset; without SYNC the model keeps its own
+  time (:mod:`hobsync.simulators.cia402_nmt`);
+* malformed frames are ignored as a CiA 301 device ignores them, never raised: an RPDO
+  shorter than its mapping (EMCY 0x8210; a longer one is used and reported with 0x8220), a
+  SYNC of more than one byte (EMCY 0x8240), an SDO request that is not 8 bytes, an NMT
+  frame that is not 2 bytes, a master heartbeat that is not 1 byte;
+* 0x6085 (quick-stop deceleration, counts/s^2, by RPDO or SDO) is the model's quick-stop
+  and fault-reaction ramp; a new value applies from the next stop on (a ramp in progress
+  keeps its deceleration), 0 keeps the last one;
 * SDO reads of statusword, actual values, mode display and error code come from the
   model; SDO writes of controlword, mode and targets act on it;
 * a PDO remapping by SDO (0x1400..0x1BFF) is picked up by re-reading the maps;
 * an NMT command restarts the heartbeat producer, so the new NMT state is announced at
   once (then every 0x1017 ms);
-* a heartbeat consumer (0x1016) applying 0x6007 when the master goes silent: 0 nothing,
-  1 fault 0x8130, 2 disable voltage, 3 quick stop; leaving NMT OPERATIONAL while the
-  power stage is on disables it;
+* NMT commands, the heartbeat consumer (0x1016) and 0x6007:
+  :class:`~hobsync.simulators.cia402_nmt.NmtReactions`;
 * every callback is wrapped: an exception is kept in the simulator's ``errors`` (canopen
   would only log it).
 
@@ -37,8 +46,9 @@ from hobsync.drivers.cia402.transport import PdoCodec, import_od
 
 from .cia402_device import MODE_SUPPORT_BIT, Cia402Device
 from .cia402_faults import FaultInjection, NodeHost
+from .cia402_nmt import NmtReactions
 from .drive_model import DriveModel
-from .drive_params import DriveModelParams
+from .drive_params import DriveModelParams, decel_counts_per_s2, decel_rad_s2
 
 SState = sm.State
 
@@ -49,8 +59,7 @@ QUICK_STOP_OPTION_DEFAULT = 2  #: 0x605A when the EDS does not say: slow down on
 FAULT_REACTION_DEFAULT = 2  #: 0x605E when the EDS does not say: slow down on the quick-stop ramp
 FAULT_REACTION_COAST = 0  #: 0x605E option: disable the power stage at once
 FOLLOWING_ERROR_OFF = o.UINT32_MAX  #: 0x6065 value that switches supervision off (CiA 402)
-#: 0x6007 options (CiA 402): what the drive does when it loses the master
-ABORT_FAULT, ABORT_DISABLE_VOLTAGE, ABORT_QUICK_STOP = 1, 2, 3
+FRAMES_IGNORED_MAX = 100  #: malformed frames remembered per node (for tests and benches)
 #: objects whose SDO write changes the node's configuration (applied at the next SYNC / NMT)
 CONFIG_OBJECTS = (
     o.COMM_CYCLE_PERIOD,
@@ -60,7 +69,7 @@ CONFIG_OBJECTS = (
 )
 
 
-class SimNode(Cia402Device, FaultInjection):
+class SimNode(Cia402Device, NmtReactions, FaultInjection):
     """One simulated CiA 402 drive (node) of a :class:`Cia402Simulator`.  See the module docstring."""
 
     def __init__(self, sim: NodeHost, node_id: int, eds: str, params: DriveModelParams):
@@ -97,6 +106,15 @@ class SimNode(Cia402Device, FaultInjection):
         self._master_hb_s: float | None = None
         self._master_sub: int | None = None
         self._hb_cb = self._guard(self._on_master_hb)
+        self._last_sync_s: float | None = None
+        self._last_step_s: float | None = None
+        self._app_reset_pending = False
+        self.own_steps = 0  #: model steps made on the own clock (no SYNC)
+        self.syncs_at_once = 0  #: lockstep: SYNCs beyond the first of one instant (no step of their own)
+        self._syncs_pending = 0  #: lockstep: SYNCs of this pump, stepped once by flush_syncs()
+        self._power_on_decel = decel_counts_per_s2(params)  #: 0x6085 at power-on, counts/s^2
+        self._stop_decel = self._power_on_decel  #: 0x6085 latched from RPDO / SDO, counts/s^2
+        self.frames_ignored: list[str] = []  #: malformed frames ignored, why (bounded)
         # injections
         self.silent = False
         self.heartbeat_stopped = False
@@ -117,6 +135,7 @@ class SimNode(Cia402Device, FaultInjection):
         self.local.add_write_callback(self._guard(self._on_sdo_write))
         network.unsubscribe(self.local.sdo.rx_cobid, self.local.sdo.on_request)
         network.subscribe(self.local.sdo.rx_cobid, self._guard(self._on_sdo_request))
+        network.unsubscribe(o.COB_NMT, self.local.nmt.on_command)  # ours checks the frame first
         network.subscribe(o.COB_NMT, self._guard(self._on_nmt))
         network.subscribe(self._sync_cob_id(), self._guard(self._on_sync))
         self._read_maps()
@@ -165,6 +184,40 @@ class SimNode(Cia402Device, FaultInjection):
         self.mode_code = self._od_int(o.MODES_OF_OPERATION, 0, 0)
         self._qs_option = self._od_int(o.QUICK_STOP_OPTION, 0, QUICK_STOP_OPTION_DEFAULT)
 
+    # -- quick-stop deceleration 0x6085 ---------------------------------------------------
+    def _set_stop_decel(self, counts_per_s2: int) -> None:
+        """0x6085 received (RPDO or SDO); 0 is no deceleration: the last one is kept."""
+        if counts_per_s2 > 0:
+            self._stop_decel = counts_per_s2
+            self._apply_stop_decel()
+
+    def _apply_stop_decel(self) -> None:
+        """The latched 0x6085 as the model's ramp, unless a stop is in progress (it keeps
+        the deceleration it started with: the stop time is meant from its start)."""
+        m = self.model
+        if m.fault_reaction_active or (m.mode == "quick_stop" and m.power_stage_on):
+            return
+        decel = decel_rad_s2(self._stop_decel, m.params.counts_per_rev)
+        if decel != m.params.quick_stop_decel_rad_s2:
+            m.update_params(quick_stop_decel_rad_s2=decel)
+
+    def _reset_application(self) -> None:
+        """NMT reset node, application part: objects 0x2000..0x9FFF and the CiA 402
+        application back to their power-on state (SWITCH ON DISABLED, no fault)."""
+        self._app_reset_pending = False
+        self._restore_defaults(*o.APPLICATION_AREA)
+        self._stop_decel = self._power_on_decel
+        self.model.clear_fault()
+        self._fault_latched = 0
+        self._persistent_fault = False
+        self._targets = dict.fromkeys(self._targets, 0)
+        self._pending, self._pending_rpdo = {}, False
+        self.cw = self._last_cw = 0
+        self._configure_from_od()
+        self._apply_stop_decel()
+        self.state = SState.NOT_READY_TO_SWITCH_ON
+        self._set_state(SState.SWITCH_ON_DISABLED, 1)
+
     def _read_maps(self) -> None:
         """(Re-)read RPDO and TPDO maps from the object dictionary (a remapping by SDO)."""
         net = self.sim.network
@@ -209,8 +262,15 @@ class SimNode(Cia402Device, FaultInjection):
         return wrapped
 
     # -- SDO -----------------------------------------------------------------------------
+    def _ignore(self, why: str) -> None:
+        if len(self.frames_ignored) < FRAMES_IGNORED_MAX:
+            self.frames_ignored.append(why)
+
     def _on_sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        if self.silent:
+        if self.silent or self.local.nmt.state == "STOPPED":
+            return  # CiA 301: no SDO in STOPPED
+        if len(data) != o.SDO_FRAME_BYTES:
+            self._ignore(f"SDO request of {len(data)} bytes: {bytes(data).hex()}")
             return
         if self.slow_sdo_s > 0:
             self.sim.call_later(self.slow_sdo_s, self._guard(self._sdo_late), can_id, bytes(data), timestamp)
@@ -237,6 +297,8 @@ class SimNode(Cia402Device, FaultInjection):
             self._apply_controlword()
         elif index == o.QUICK_STOP_OPTION:
             self._qs_option = int(value)
+        elif index == o.QUICK_STOP_DECELERATION:
+            self._set_stop_decel(int(value))
         elif index in self._targets:
             self._targets[index] = int(value)
         elif index == o.CONSUMER_HEARTBEAT and subindex == 1:
@@ -245,79 +307,6 @@ class SimNode(Cia402Device, FaultInjection):
             self._pdo_dirty = True  # stored after this callback: re-read at the next SYNC / start
         elif index in CONFIG_OBJECTS:
             self._config_dirty = True  # stored after this callback: applied at the next SYNC / NMT
-
-    # -- heartbeat consumer ----------------------------------------------------------------
-    def _set_consumer(self, value: int) -> None:
-        net = self.sim.network
-        if self._master_sub is not None:
-            net.unsubscribe(o.COB_HEARTBEAT + self._master_sub, self._hb_cb)
-            self._master_sub = None
-        self._consumer_ms = value & o.UINT16_MAX
-        self._consumer_master = (value >> 16) & o.NODE_ID_MASK
-        self._master_hb_s = None
-        self.master_lost = False
-        if self._consumer_ms and self._consumer_master:
-            self._master_sub = self._consumer_master
-            net.subscribe(o.COB_HEARTBEAT + self._consumer_master, self._hb_cb)
-
-    def _on_master_hb(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        if self.silent:
-            return
-        self._master_hb_s = self.sim.now_s()
-        self.master_lost = False
-
-    def watchdog(self, now: float) -> None:
-        """Heartbeat consumer (called by the simulator's watchdog thread, or by its pump in
-        lockstep; lock held); ``now`` in s on the simulator's clock."""
-        if self.silent or not self._consumer_ms or self._master_hb_s is None or self.master_lost:
-            return
-        if (now - self._master_hb_s) * 1000.0 > self._consumer_ms:
-            self.master_lost = True
-            self._abort_connection(o.EMCY_HEARTBEAT)
-
-    def _abort_connection(self, code: int) -> None:
-        """Apply 0x6007 (abort connection option) after a communication loss."""
-        option = self._od_int(o.ABORT_CONNECTION_OPTION, 0, 0)
-        if self.state not in (SState.OPERATION_ENABLED, SState.QUICK_STOP_ACTIVE):
-            if option == ABORT_FAULT and self.state not in (SState.FAULT, SState.FAULT_REACTION_ACTIVE):
-                self._emcy(code, o.ERR_REG_COMMUNICATION)
-            return
-        if option == ABORT_FAULT:
-            self._raise_fault(code)
-        elif option == ABORT_DISABLE_VOLTAGE:
-            self._emcy(code, o.ERR_REG_COMMUNICATION)
-            self._set_state(SState.SWITCH_ON_DISABLED, 9)
-        elif option == ABORT_QUICK_STOP:
-            self._emcy(code, o.ERR_REG_COMMUNICATION)
-            if self.state is SState.OPERATION_ENABLED:
-                self._set_state(SState.QUICK_STOP_ACTIVE, 11)
-
-    # -- NMT -----------------------------------------------------------------------------
-    def _on_nmt(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        if self.silent or len(data) < 2 or data[1] not in (o.NMT_ALL_NODES, self.node_id):
-            return
-        with self.sim.lock:
-            self._nmt_command(data[0])
-
-    def _nmt_command(self, cmd: int) -> None:
-        if cmd in (o.NMT_CMD_RESET_NODE, o.NMT_CMD_RESET_COMMUNICATION):  # boot again
-            self.local.nmt.send_command(o.NMT_CMD_RESET_NODE)
-            self.local.nmt.send_command(o.NMT_CMD_ENTER_PRE_OPERATIONAL)
-            if self.state in (SState.OPERATION_ENABLED, SState.QUICK_STOP_ACTIVE):
-                self._set_state(SState.SWITCH_ON_DISABLED, 9)
-            return
-        if self.local.nmt.state != "OPERATIONAL" and self.state in (
-            SState.OPERATION_ENABLED,
-            SState.QUICK_STOP_ACTIVE,
-        ):
-            self._set_state(SState.SWITCH_ON_DISABLED, 9)  # PDOs stopped: no setpoints any more
-        if self._pdo_dirty:
-            self._read_maps()
-        self._configure_from_od()
-        self._config_dirty = False
-        nmt = self.local.nmt
-        if getattr(nmt, "_send_task", None) is not None:  # canopen NmtSlave internals (2.4)
-            nmt.start_heartbeat(nmt._heartbeat_time_ms)  # announce the new NMT state at once
 
     # -- RPDO / SYNC / TPDO ----------------------------------------------------------------
     def _on_rpdo(self, m: PdoMap) -> None:
@@ -328,6 +317,8 @@ class SimNode(Cia402Device, FaultInjection):
                 self.drop_rpdo_left -= 1
             return
         codec = self._rpdo_codecs.get(id(m))
+        if codec is not None and len(m.data) != codec.bytes_needed and self._rpdo_length_error(m, codec):
+            return
         values = codec.decode() if codec is not None else {v.index: int(v.raw) for v in m.map}
         with self.sim.lock:
             if m.trans_type is not None and m.trans_type <= TRANSMISSION_SYNC_MAX:
@@ -336,6 +327,18 @@ class SimNode(Cia402Device, FaultInjection):
             else:
                 self._apply_values(values)
                 self._no_rpdo_syncs = 0
+
+    def _rpdo_length_error(self, m: PdoMap, codec: PdoCodec) -> bool:
+        """An RPDO of the wrong length (CiA 301): shorter than the mapping -> not processed,
+        EMCY 0x8210 (True); longer -> the first bytes are used, EMCY 0x8220 (False)."""
+        n = len(m.data)
+        short = n < codec.bytes_needed
+        self._ignore(
+            f"RPDO 0x{m.cob_id:03X} of {n} bytes, mapping {codec.bytes_needed}: {bytes(m.data).hex()}"
+        )
+        with self.sim.lock:
+            self._emcy(o.EMCY_PDO_LENGTH if short else o.EMCY_PDO_LENGTH_EXCEEDED, o.ERR_REG_COMMUNICATION)
+        return short
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if self.silent:
@@ -346,22 +349,49 @@ class SimNode(Cia402Device, FaultInjection):
             if self._config_dirty:
                 self._configure_from_od()
                 self._config_dirty = False
-            self.sync_count += 1
             if self.local.nmt.state != "OPERATIONAL":
+                return  # no SYNC processing: the node keeps its own time (watchdog)
+            if len(data) > o.SYNC_FRAME_BYTES_MAX:
+                self._ignore(f"SYNC of {len(data)} bytes: {bytes(data).hex()}")
+                self._emcy(o.EMCY_SYNC_LENGTH, o.ERR_REG_COMMUNICATION)
                 return
-            if self._pending_rpdo:
-                values, self._pending, self._pending_rpdo = self._pending, {}, False
-                self._apply_values(values)
-                self._no_rpdo_syncs = 0
-            elif self.state is SState.OPERATION_ENABLED and self._rpdo_sync:
-                self._no_rpdo_syncs += 1
-                if self._no_rpdo_syncs > RPDO_TIMEOUT_SYNCS:
-                    self._no_rpdo_syncs = 0
-                    self._raise_fault(o.EMCY_RPDO_TIMEOUT)
-            self._step(self.period_s)
-            frames = self._encode_tpdos()
+            self.sync_count += 1
+            self._last_sync_s = self._last_step_s = self.sim.now_s()
+            if self.sim.lockstep:  # one simulated instant per pump: flush_syncs() steps once
+                self._syncs_pending += 1
+                return
+            frames = self._sync_cycle()
         for cob_id, payload in frames:
-            self._send_tpdo(cob_id, payload)
+            self.send_tpdo(cob_id, payload)
+
+    def flush_syncs(self) -> list[tuple[int, bytes]]:
+        """(lock held; lockstep, the end of the simulator's pump) The SYNCs of this instant
+        as one cycle of the application: a second master's burst is one step, not several
+        periods the clock never had.  Returns the TPDO frames to send (after the lock)."""
+        n, self._syncs_pending = self._syncs_pending, 0
+        if not n:
+            return []
+        self.syncs_at_once += n - 1
+        return self._sync_cycle()
+
+    def _sync_cycle(self) -> list[tuple[int, bytes]]:
+        """(lock held) One SYNC cycle: the latched RPDOs applied, the model stepped one
+        period, the TPDOs due encoded."""
+        new_target = False
+        if self._pending_rpdo:
+            values, self._pending, self._pending_rpdo = self._pending, {}, False
+            new_target = o.TARGET_POSITION in values
+            self._apply_values(values)
+            self._no_rpdo_syncs = 0
+        elif self.state is SState.OPERATION_ENABLED and self._rpdo_sync:
+            self._no_rpdo_syncs += 1
+            if self._no_rpdo_syncs > RPDO_TIMEOUT_SYNCS:
+                self._no_rpdo_syncs = 0
+                self._raise_fault(o.EMCY_RPDO_TIMEOUT)
+        # a SYNC without a new CSP target (a lost RPDO): the target moves on by the velocity
+        # offset, as if the master had sent it
+        self._step(self.period_s, own_clock=not new_target)
+        return self._encode_tpdos()
 
     def _encode_tpdos(self) -> list[tuple[int, bytes]]:
         frames: list[tuple[int, bytes]] = []
@@ -385,7 +415,7 @@ class SimNode(Cia402Device, FaultInjection):
                 frames.append((m.cob_id, payload))
         return frames
 
-    def _send_tpdo(self, cob_id: int, payload: bytes) -> None:
+    def send_tpdo(self, cob_id: int, payload: bytes) -> None:
         if self.drop_tpdo_left and self.drop_tpdo_cob in (None, cob_id):
             if self.drop_tpdo_left > 0:
                 self.drop_tpdo_left -= 1

@@ -36,6 +36,7 @@ Modes (``set_mode``), CiA 402 names in brackets:
   by the shortest difference from the previous target) and an optional velocity
   feed-forward; the position demand is interpolated linearly from the previous target to
   the new one over the interpolation period (0x60C2), then held.
+  :meth:`DriveModel.extrapolate_csp_target` stands in for a target that did not come.
 * ``"csv"`` (9): the velocity target is the velocity-loop command (clamped to the limit).
 * ``"pv"`` (3): the velocity command ramps to the target at ``profile_accel_rad_s2``.
 * ``"homing"`` (6): after :meth:`DriveModel.start_homing`, moves at ``homing_speed_rad_s``
@@ -235,6 +236,13 @@ class DriveModel(DriveDynamics):
         self._since_latch_ns = 0
         self._vff = float(velocity_ff_counts_per_s)
         self._hold = None
+
+    def extrapolate_csp_target(self, dt_s: float) -> None:
+        """No new CSP target for ``dt_s`` (no SYNC came): the target moves on by the velocity
+        feed-forward over that time, as if the master had sent it (a drive that keeps its
+        own time goes on at its last velocity until its watchdogs stop it)."""
+        delta = round(self._vff * dt_s)
+        self.set_csp_target(wrap_int32(self._tgt_wrapped + delta), round(self._vff))
 
     def set_csv_target(self, velocity_counts_per_s: int) -> None:
         """CSV velocity target [counts/s]; applied at once (clamped to the velocity limit)."""

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 FAULT_REACTIONS = ("ramp", "coast")
+_TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -148,3 +149,13 @@ class DriveModelParams:
             following_error_timeout_s=0.010,
             homing_speed_rad_s=15.0,
         )
+
+
+def decel_counts_per_s2(params: DriveModelParams) -> int:
+    """The quick-stop deceleration of ``params`` in encoder counts/s^2 (CiA 402 0x6085 units)."""
+    return round(params.quick_stop_decel_rad_s2 * params.counts_per_rev / _TWO_PI)
+
+
+def decel_rad_s2(counts_per_s2: int, counts_per_rev: int) -> float:
+    """A 0x6085 value (counts/s^2) as the model's deceleration, rad/s^2."""
+    return counts_per_s2 * _TWO_PI / counts_per_rev

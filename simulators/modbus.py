@@ -21,10 +21,12 @@ request and
 
 Fault injection (:meth:`ModbusDriveSimulator.inject`): ``drop`` answers (the request is
 still executed: a dropped write took effect), ``delay`` answers, return an ``exception``
-code, raise a drive ``fault`` code (alarm register), ``disconnect`` (the server closes:
-TCP connections drop; an RTU port goes silent) and ``restore``; ``clear`` removes the
-transport injections.  Requests for a device id the simulator does not have are not
-answered, as on a real RS-485 line (pymodbus 3.16 would answer them with exception 04).
+code, answer a write with a ``wrong_echo`` (the write took effect, its echo names another
+register, FC06 value or FC16 count), raise a drive ``fault`` code (alarm register),
+``disconnect`` (the server closes: TCP connections drop; an RTU port goes silent) and
+``restore``; ``clear`` removes the transport injections.  Requests for a device id the
+simulator does not have are not answered, as on a real RS-485 line (pymodbus 3.16 would
+answer them with exception 04).
 An error in the simulator's own code is kept in ``errors`` and raised by
 :meth:`ModbusDriveSimulator.check` (pymodbus would only log it).
 
@@ -62,8 +64,15 @@ from pymodbus.pdu import ModbusPDU
 from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from hobsync.drivers.base import SimAxis
-from hobsync.drivers.modbus.objects import FC_READ_HOLDING, FUNCTION_CODE_MASK
+from hobsync.drivers.base import Fault, SimAxis
+from hobsync.drivers.modbus.objects import (
+    ADDRESS_MAX,
+    FC_READ_HOLDING,
+    FC_WRITE_MULTIPLE,
+    FC_WRITE_SINGLE,
+    FUNCTION_CODE_MASK,
+    WORD_MAX,
+)
 from hobsync.drivers.modbus.regmap import MODE_KEYS, Register, RegisterMap, load_register_map
 
 from .drive_model import DriveModel, add_preset_option, params_for, preset_params
@@ -76,18 +85,21 @@ DEFAULT_FAULT_CODE = 0x2310  #: the alarm an injected ``fault`` raises (CiA 301:
 TIMEOUT_START_S = 5.0  #: server start / stop
 REALTIME_STEP_S = 0.005  #: process mode: models are stepped at least this often
 _MODEL_MODE = {"csv": "csv", "profile_velocity": "pv"}
-INJECTIONS = ("drop", "delay", "exception", "fault", "disconnect", "restore", "clear")
+INJECTIONS = ("drop", "delay", "exception", "wrong_echo", "fault", "disconnect", "restore", "clear")
+#: ``wrong_echo`` variants: what the echo of a write names wrongly
+WRONG_ECHOES = ("address", "value", "count")
 
 
 @dataclass
 class _Injection:
-    kind: str  #: drop, delay or exception
+    kind: str  #: drop, delay, exception or wrong_echo
     device_id: int | None  #: None: every device
     function_code: int | None  #: None: every function code
     remaining: int | None  #: None: until cleared
     address: int | None = None  #: None: every start address
     delay_s: float = 0.0
     code: int = 0
+    echo: str = "address"  #: wrong_echo: the field that lies (:data:`WRONG_ECHOES`)
 
     def matches(self, device_id: int, fc: int, address: int | None) -> bool:
         if self.remaining is not None and self.remaining <= 0:
@@ -279,11 +291,14 @@ class ModbusDriveSimulator(ErrorLog):
         count: int | None = None,
         delay_s: float = 0.0,
         code: int = 0,
+        echo: str = "address",
     ) -> None:
-        """Inject a fault.  ``drop`` / ``delay`` / ``exception`` apply to ``count`` answers
-        (None: until ``clear``) to requests matching ``device_id``, ``function_code`` and
-        start ``address`` (None: any);
-        ``exception`` returns ``code``; ``fault`` sets drive fault ``code`` (default 0x2310)
+        """Inject a fault.  ``drop`` / ``delay`` / ``exception`` / ``wrong_echo`` apply to
+        ``count`` answers (None: until ``clear``) to requests matching ``device_id``,
+        ``function_code`` and start ``address`` (None: any);
+        ``exception`` returns ``code``; ``wrong_echo`` answers a write (FC06 / FC16 only)
+        with an echo whose ``echo`` field (address, FC06 value, FC16 count) is off by one;
+        ``fault`` sets drive fault ``code`` (default 0x2310)
         on ``device_id`` (default: every drive); ``disconnect`` closes the server,
         ``restore`` opens it again; ``clear`` removes drop/delay/exception injections."""
         if name not in INJECTIONS:
@@ -309,6 +324,12 @@ class ModbusDriveSimulator(ErrorLog):
                         f"exception code must be one of {sorted(c.value for c in ExcCodes)}, is {code}"
                     )
                 self._injections.append(_Injection(name, device_id, function_code, count, address, code=code))
+            elif name == "wrong_echo":
+                if echo not in WRONG_ECHOES:
+                    raise ValueError(
+                        f"wrong_echo: echo must be one of {', '.join(WRONG_ECHOES)}, is {echo!r}"
+                    )
+                self._injections.append(_Injection(name, device_id, function_code, count, address, echo=echo))
             elif name == "delay":
                 if delay_s <= 0:
                     raise ValueError("delay needs delay_s > 0")
@@ -339,6 +360,10 @@ class ModbusDriveSimulator(ErrorLog):
                 self._drop_next = True  # a real RS-485 line stays silent for unknown ids
             else:
                 self._drop_next = self._take("drop", pdu.dev_id, fc, drive.last_address) is not None
+                if fc in (FC_WRITE_SINGLE, FC_WRITE_MULTIPLE) and not pdu.isError():
+                    wrong = self._take("wrong_echo", pdu.dev_id, fc, drive.last_address)
+                    if wrong is not None:
+                        _falsify_echo(pdu, wrong.echo)
         return pdu
 
     def _trace_packet(self, sending: bool, data: bytes) -> bytes:
@@ -469,6 +494,19 @@ class ModbusDriveSimulator(ErrorLog):
                 registers[offset : offset + reg.words] = words
 
 
+def _falsify_echo(pdu: ModbusPDU, echo: str) -> None:
+    """Make a write response name the next register (``address``), or the written value +1
+    (``value``, FC06) or count +1 (``count``, FC16)."""
+    if echo == "address":
+        pdu.address = (pdu.address + 1) & ADDRESS_MAX
+    elif echo == "value" and pdu.function_code == FC_WRITE_SINGLE:
+        pdu.registers = [(pdu.registers[0] + 1) & WORD_MAX]
+    elif echo == "count" and pdu.function_code == FC_WRITE_MULTIPLE:
+        pdu.count += 1
+    else:  # a value echo of FC16 / a count echo of FC06: the address lies instead
+        pdu.address = (pdu.address + 1) & ADDRESS_MAX
+
+
 def _encode_wrapped(reg: Register, value: float) -> list[int]:
     """Encode like a drive's register: integers wrap to the register width (position
     counters roll over), floats are stored as they are."""
@@ -539,7 +577,13 @@ class ModbusEmbedded(SimulatorAdapter):
     """The embedded simulator of one ``modbus`` bus: a :class:`ModbusDriveSimulator` on
     127.0.0.1 (a free port: :attr:`spec` is valid after :meth:`start`) with one drive per
     present axis, each with its axis's register map; its clock is its own and moves one
-    period per :meth:`after_cycle`."""
+    period per :meth:`after_cycle`.
+
+    Fault kinds (:meth:`inject`): ``drive-fault`` (``code``: the alarm register, and so the
+    map's fault bit, of every device of ``nodes``) and ``drop-frames`` (``count``: that many
+    requests of each device go unanswered).  The other kinds are CAN ones."""
+
+    fault_kinds = frozenset({"drive-fault", "drop-frames"})
 
     def __init__(self, profile_spec: str, axes: list[SimAxis], run_id: str):
         self.spec = profile_spec  #: ``tcp:127.0.0.1:PORT`` once started
@@ -565,9 +609,37 @@ class ModbusEmbedded(SimulatorAdapter):
     def after_cycle(self, period_s: float) -> None:
         self.clock_s += period_s
 
-    def inject(self, name: str, **kw: Any) -> None:
-        """:meth:`ModbusDriveSimulator.inject` (the injections are per bus, not per node)."""
-        self.simulator.inject(name, **kw)
+    def inject(self, fault: Fault | str, **kw: Any) -> None:  # type: ignore[override]
+        """Inject a :class:`~hobsync.drivers.base.Fault` of :attr:`fault_kinds` (ValueError
+        for another kind, an unknown or bad parameter or a device id with no drive).  A
+        string names an injection of :meth:`ModbusDriveSimulator.inject` instead (tests)."""
+        if isinstance(fault, str):
+            self.simulator.inject(fault, **kw)
+            return
+        if fault.kind not in self.fault_kinds:
+            kinds = ", ".join(sorted(self.fault_kinds))
+            raise ValueError(f"the modbus simulator cannot inject {fault.kind!r} (it injects: {kinds})")
+        key = "code" if fault.kind == "drive-fault" else "count"
+        unknown = sorted(set(fault.params) - {key})
+        value = fault.params.get(key)
+        if unknown or not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+            raise ValueError(
+                f"fault {fault.kind} takes one parameter {key} (a positive integer), got {fault.params!r}"
+            )
+        if fault.kind == "drive-fault" and value > WORD_MAX:
+            raise ValueError(f"fault drive-fault: code must be 1..0xFFFF, is {value:#x}")
+        ids = sorted(self.simulator.drives) if fault.all_nodes else list(dict.fromkeys(fault.nodes))
+        absent = [i for i in ids if i not in self.simulator.drives]
+        if not ids or absent:
+            devices = sorted(self.simulator.drives)
+            raise ValueError(
+                f"fault {fault.kind}: no simulated device at {absent or 'no address'} (devices: {devices})"
+            )
+        for i in ids:
+            if fault.kind == "drive-fault":
+                self.simulator.inject("fault", device_id=i, code=value)
+            else:
+                self.simulator.inject("drop", device_id=i, count=value)
 
 
 def embedded(profile_spec: str, axes: list[SimAxis], run_id: str) -> ModbusEmbedded:

@@ -1,7 +1,9 @@
 """``hobsync inspect RECORD [--plot FILE.png] [--json]``.
 
-Bad input (a missing or malformed record, a record that cut nothing) raises
-:class:`~hobsync.controller.errors.ProfileError`, which the CLI turns into exit code 2.
+Bad input (a missing or malformed record, a record that cut nothing, a record whose meta
+contradicts its motion) raises :class:`~hobsync.controller.errors.ProfileError`, which
+the CLI turns into exit code 2.  A record whose ``NAME.npz`` is missing but whose
+``NAME.npz.part`` a killed run left is recovered first, with one line on stderr.
 """
 
 from __future__ import annotations
@@ -12,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from hobsync.controller.errors import Problem, ProfileError
+
+from .replay import recover_killed_run
 
 
 def register(sub: Any) -> None:
@@ -50,6 +54,7 @@ def run_inspect(args: argparse.Namespace) -> int:
         kw["profile_points"] = args.profile_points
     if args.helix_points is not None:
         kw["helix_points"] = args.helix_points
+    recover_killed_run(args.record)
     ins = inspect_record(args.record, InspectionParams(**kw))
     if args.plot:
         plot(ins, args.plot)

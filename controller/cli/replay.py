@@ -1,9 +1,16 @@
 """``hobsync replay RECORD [--plot F.png]``: the summary (and plots) of a run record again,
-from the record alone.  Exit 0 when the recorded run completed, 1 when it stopped."""
+from the record alone.  Exit 0 when the recorded run completed, 1 when it stopped or its
+outcome is unknown (a record recovered from a killed run has no result), 2 for a record
+that is missing or damaged.
+
+A record whose ``NAME.npz`` is missing but whose ``NAME.npz.part`` a killed run left is
+recovered first (:func:`recover_killed_run`; ``hobsync inspect`` does the same).
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 import numpy as np
@@ -18,6 +25,15 @@ def register(sub: Any) -> None:
     p.add_argument("record", help="NAME, NAME.npz or NAME.events.jsonl")
     p.add_argument("--plot", metavar="FILE.png")
     p.set_defaults(handler=cmd_replay)
+
+
+def recover_killed_run(path: Any) -> None:
+    """Recover the ``.part`` a killed run left when its ``.npz`` is missing, and say so
+    on stderr in one line (nothing happens for a complete record)."""
+    from hobsync.controller.record.recorder import pending_part, recover_part
+
+    if pending_part(path) is not None:
+        print(recover_part(path).message(), file=sys.stderr)
 
 
 def load_record(path: Any) -> tuple[dict[str, np.ndarray], dict[str, Any], list[dict[str, Any]]]:
@@ -47,7 +63,10 @@ def show_record(
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from hobsync.controller.record.format import run_outcome
+
     check_output_path("--plot", args.plot)
+    recover_killed_run(args.record)
     arrays, meta, events = load_record(args.record)
     show_record(console(), arrays, meta, events, title=str(args.record), plot_path=args.plot)
-    return EXIT_OK if meta.get("result", {}).get("completed") else EXIT_FAULT
+    return EXIT_OK if run_outcome(meta) == "completed" else EXIT_FAULT

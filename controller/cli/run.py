@@ -45,6 +45,14 @@ def register(sub: Any) -> None:
         "cut's infeed is corrected by the setup sheet's span calculation",
     )
     r.add_argument("--no-inspect", action="store_true", help="skip the inspection of the cut gear at the end")
+    r.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="SPEC[@WHEN]",
+        help="inject a fault into the embedded simulators, e.g. drive-fault:node=1+2,code=0x2310@cut:0.3 "
+        "(repeatable; docs/runtime.md lists every kind)",
+    )
     r.set_defaults(handler=cmd_run)
 
 
@@ -77,11 +85,13 @@ def _progress_bar(con: Any) -> tuple[Any, Any]:
 def cmd_run(args: argparse.Namespace) -> int:
     from hobsync.controller.config.profiles import load_job, resolve_path
     from hobsync.controller.runtime.engine import SimClock, WallClock
+    from hobsync.controller.runtime.faults import parse_faults
     from hobsync.controller.runtime.machine import MachineRuntime
     from hobsync.controller.runtime.runner import JobRunner, RunOptions
 
     check_output_path("--plot", args.plot)
     check_output_path("--record", args.record)
+    faults = parse_faults(args.fault)  # ProfileError: a spec that does not parse -> exit 2
     job = load_job(resolve_path(args.job, "jobs"))
     rt = MachineRuntime(job.machine, bus_override=args.bus)
     realtime = bool(args.realtime or args.bus or not rt.simulated)
@@ -95,6 +105,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         coupling=args.coupling,
         realtime=realtime,
         measured_span_mm=args.span_measured,
+        faults=faults,
     )
     runner = JobRunner(job, rt, opts)  # ProfileError: the job cannot run here -> exit 2, no motion
     failure: HobsyncError | None = None
@@ -103,6 +114,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             res = runner.run(clock)
         record = res.record
         completed = res.completed
+    except ProfileError:  # refused before any motion (a --fault its simulator cannot inject)
+        raise
     except HobsyncError as exc:  # the machine did not start or a run aborted: the record says why
         failure = exc
         record = runner.recorder.npz_path if runner.recorder is not None else None

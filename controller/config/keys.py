@@ -5,13 +5,33 @@ the profile READMEs (:mod:`hobsync.controller.config.describe`) and the docs.
 Each :class:`Key` carries its type, whether it is required or its default, its rule (a
 named :class:`~hobsync.controller.config.collector.Rule` with its bounds), its unit and a
 line of documentation.
+
+Every number has physical bounds: generous (any real hobbing job fits inside them), they
+keep the arithmetic finite and refuse nonsense before anything is computed.  Rules that
+need more than one key (the blank against the gear, the hob shift against the hob's
+length, the travel of every axis, encoder resolution) are in
+:mod:`hobsync.controller.config.rules`.
 """
 
 from __future__ import annotations
 
-from .collector import NON_NEGATIVE, POSITIVE, Key, Range, Values
+from .collector import Key, Range, Values
 
 HANDS = ("right", "left")
+
+MAX_TEETH = 5000
+MAX_STARTS = 12
+MAX_PROFILE_SHIFT = 3.0  #: modules
+MAX_COUNTS_PER_REV = 1 << 32  #: a 32-bit encoder (the drives' velocities are INT32)
+MAX_PARTS = 100_000
+MODULE = Range(0.05, 100)  #: mm
+LENGTH = Range(0, 5000, lo_open=True)  #: mm (a face width)
+DIAMETER = Range(0, 20_000, lo_open=True)  #: mm (gears, blanks)
+HOB_SIZE = Range(0, 1000, lo_open=True)  #: mm (hob diameters and length)
+POSITION = Range(-1e6, 1e6)  #: deg or mm (soft limits)
+SHIFT = Range(-5000, 5000)  #: mm (a hob shift)
+WINDOW = Range(0, 10_000, lo_open=True)  #: µm (sync windows)
+PRESSURE_ANGLE = Range(0, 45, lo_open=True, hi_open=True)  #: deg
 
 
 def _extends() -> Key:
@@ -21,8 +41,8 @@ def _extends() -> Key:
 GEAR_KEYS: dict[str, Key] = {
     "extends": _extends(),
     "name": Key("str", required=False, default="", doc="free text"),
-    "normal_module_mm": Key("float", rule=POSITIVE, unit="mm", doc="normal module m_n"),
-    "teeth": Key("int", rule=Range(lo=1), doc="number of teeth z"),
+    "normal_module_mm": Key("float", rule=MODULE, unit="mm", doc="normal module m_n"),
+    "teeth": Key("int", rule=Range(1, MAX_TEETH), doc="number of teeth z"),
     "helix_angle_deg": Key(
         "float",
         rule=Range(-90, 90, lo_open=True, hi_open=True),
@@ -30,31 +50,34 @@ GEAR_KEYS: dict[str, Key] = {
         doc="helix angle at the reference circle; 0 = spur",
     ),
     "hand": Key("str", choices=HANDS, doc='"right" or "left" (ignored for spur gears)'),
-    "normal_pressure_angle_deg": Key(
-        "float", rule=Range(0, 45, lo_open=True, hi_open=True), unit="deg", doc="alpha_n"
-    ),
-    "face_width_mm": Key("float", rule=POSITIVE, unit="mm", doc="face width b"),
+    "normal_pressure_angle_deg": Key("float", rule=PRESSURE_ANGLE, unit="deg", doc="alpha_n"),
+    "face_width_mm": Key("float", rule=LENGTH, unit="mm", doc="face width b"),
     "profile_shift": Key(
-        "float", required=False, default=0.0, unit="modules", doc="profile shift coefficient x"
+        "float",
+        required=False,
+        default=0.0,
+        rule=Range(-MAX_PROFILE_SHIFT, MAX_PROFILE_SHIFT),
+        unit="modules",
+        doc="profile shift coefficient x",
     ),
     "tip_diameter_mm": Key(
-        "float", required=False, rule=POSITIVE, unit="mm", doc="default d + 2 m_n (1 + x)"
+        "float", required=False, rule=DIAMETER, unit="mm", doc="default d + 2 m_n (1 + x)"
     ),
     "root_diameter_mm": Key(
-        "float", required=False, rule=POSITIVE, unit="mm", doc="default d - 2 m_n (1.25 - x)"
+        "float", required=False, rule=DIAMETER, unit="mm", doc="default d - 2 m_n (1.25 - x)"
     ),
 }
 
 HOB_KEYS: dict[str, Key] = {
     "extends": _extends(),
     "name": Key("str", required=False, default=""),
-    "starts": Key("int", rule=Range(lo=1, note="(starts = 0 is no hob)"), doc="threads z0"),
-    "normal_module_mm": Key("float", rule=POSITIVE, unit="mm"),
-    "normal_pressure_angle_deg": Key("float", rule=Range(0, 45, lo_open=True, hi_open=True), unit="deg"),
-    "pitch_diameter_mm": Key("float", rule=POSITIVE, unit="mm", doc="reference diameter d0"),
-    "outside_diameter_mm": Key("float", rule=POSITIVE, unit="mm", doc="tip diameter d_a0"),
+    "starts": Key("int", rule=Range(1, MAX_STARTS, note="(starts = 0 is no hob)"), doc="threads z0"),
+    "normal_module_mm": Key("float", rule=MODULE, unit="mm"),
+    "normal_pressure_angle_deg": Key("float", rule=PRESSURE_ANGLE, unit="deg"),
+    "pitch_diameter_mm": Key("float", rule=HOB_SIZE, unit="mm", doc="reference diameter d0"),
+    "outside_diameter_mm": Key("float", rule=HOB_SIZE, unit="mm", doc="tip diameter d_a0"),
     "hand": Key("str", choices=HANDS),
-    "length_mm": Key("float", rule=POSITIVE, unit="mm"),
+    "length_mm": Key("float", rule=HOB_SIZE, unit="mm", doc="usable length along the hob axis"),
     "lead_angle_deg": Key(
         "float", required=False, rule=Range(0, 45, lo_open=True), unit="deg", doc="checked if given"
     ),
@@ -75,7 +98,14 @@ BUS_KEYS: dict[str, Key] = {
     "spec": Key(
         "str", doc="python-can spec (virtual:NAME, socketcan:can0, udp_multicast:GROUP) or tcp:/rtu:"
     ),
-    "bitrate_bps": Key("int", required=False, default=1_000_000, rule=POSITIVE, unit="bit/s"),
+    "bitrate_bps": Key(
+        "int",
+        required=False,
+        default=1_000_000,
+        rule=Range(10_000, 1_000_000),
+        unit="bit/s",
+        doc="classic CAN",
+    ),
     "simulate": Key("bool", required=False, default=False, doc="start embedded drive simulators on this bus"),
 }
 
@@ -84,18 +114,32 @@ AXIS_KEYS: dict[str, Key] = {
     "address": Key("int", rule=Range(1, 247), doc="CANopen node id (1-127) or Modbus device id (1-247)"),
     "drive": Key("str", doc="drive profile: built-in name or relative path (profiles/drives/)"),
     "kind": Key("str", choices=("rotary", "linear")),
-    "counts_per_rev": Key("int", rule=POSITIVE, unit="counts", doc="encoder counts per motor revolution"),
+    "counts_per_rev": Key(
+        "int", rule=Range(4, MAX_COUNTS_PER_REV), unit="counts", doc="encoder counts per motor revolution"
+    ),
     "reduction": Key("int_pair", required=False, default=[1, 1], doc="[motor revs, axis revs] (exact)"),
     "lead_mm": Key(
-        "float", required=False, rule=POSITIVE, unit="mm", doc="linear axes: axis mm per axis-side screw rev"
+        "float",
+        required=False,
+        rule=Range(0, 1000, lo_open=True),
+        unit="mm",
+        doc="linear axes: axis mm per axis-side screw rev",
     ),
     "direction": Key("int", required=False, default=1, rule=Values((1, -1))),
-    "max_speed": Key("float", rule=POSITIVE, unit="rpm or mm/min", doc="rpm (rotary) or mm/min (linear)"),
-    "max_accel": Key(
-        "float", rule=POSITIVE, unit="rev/s^2 or mm/s^2", doc="rev/s^2 (rotary) or mm/s^2 (linear)"
+    "max_speed": Key(
+        "float",
+        rule=Range(0, 100_000, lo_open=True),
+        unit="rpm or mm/min",
+        doc="rpm (rotary) or mm/min (linear)",
     ),
-    "min_position": Key("float", required=False, unit="deg or mm", doc="soft limit"),
-    "max_position": Key("float", required=False, unit="deg or mm", doc="soft limit"),
+    "max_accel": Key(
+        "float",
+        rule=Range(0, 100_000, lo_open=True),
+        unit="rev/s^2 or mm/s^2",
+        doc="rev/s^2 (rotary) or mm/s^2 (linear)",
+    ),
+    "min_position": Key("float", required=False, rule=POSITION, unit="deg or mm", doc="soft limit"),
+    "max_position": Key("float", required=False, rule=POSITION, unit="deg or mm", doc="soft limit"),
     "sim_model": Key(
         "str", required=False, choices=("hob_spindle", "table", "linear"), doc="simulator preset"
     ),
@@ -103,22 +147,17 @@ AXIS_KEYS: dict[str, Key] = {
 
 MONITOR_KEYS: dict[str, Key] = {
     "sync_fine_um": Key(
-        "float",
-        required=False,
-        default=2.0,
-        rule=POSITIVE,
-        unit="µm",
-        doc="in-sync window at the pitch circle",
+        "float", required=False, default=2.0, rule=WINDOW, unit="µm", doc="in-sync window at the pitch circle"
     ),
     "sync_coarse_um": Key(
-        "float", required=False, default=10.0, rule=POSITIVE, unit="µm", doc="window held during a stop"
+        "float", required=False, default=10.0, rule=WINDOW, unit="µm", doc="window held during a stop"
     ),
     "sync_retract_um": Key(
-        "float", required=False, default=30.0, rule=POSITIVE, unit="µm", doc="beyond this: stop and retract"
+        "float", required=False, default=30.0, rule=WINDOW, unit="µm", doc="beyond this: stop and retract"
     ),
-    "max_data_age_cycles": Key("int", required=False, default=3, rule=POSITIVE, unit="cycles"),
+    "max_data_age_cycles": Key("int", required=False, default=3, rule=Range(1, 1000), unit="cycles"),
     "max_overruns": Key(
-        "int", required=False, default=5, rule=POSITIVE, doc="consecutive late cycles before a stop"
+        "int", required=False, default=5, rule=Range(1, 1000), doc="consecutive late cycles before a stop"
     ),
 }
 
@@ -131,36 +170,50 @@ JOB_KEYS: dict[str, Key] = {
     "method": Key("str", required=False, default="climb", choices=("climb", "conventional")),
     "feed_direction": Key("str", required=False, default="down", choices=("down", "up")),
     "clearance_mm": Key(
-        "float", required=False, rule=POSITIVE, unit="mm", doc="radial retract clearance, default 2.25 m_n"
+        "float",
+        required=False,
+        rule=Range(0, 100, lo_open=True),
+        unit="mm",
+        doc="radial retract clearance, default 2.25 m_n",
     ),
     "blank_diameter_mm": Key(
-        "float", required=False, rule=POSITIVE, unit="mm", doc="default: the gear's tip diameter"
+        "float", required=False, rule=DIAMETER, unit="mm", doc="default: the gear's tip diameter"
     ),
     "hob_shift_mm": Key(
-        "float", required=False, default=0.0, unit="mm", doc="hob shift Y for the first part"
+        "float", required=False, default=0.0, rule=SHIFT, unit="mm", doc="hob shift Y for the first part"
     ),
-    "shift_between_parts_mm": Key("float", required=False, default=0.0, unit="mm"),
-    "parts": Key("int", required=False, default=1, rule=POSITIVE),
+    "shift_between_parts_mm": Key("float", required=False, default=0.0, rule=SHIFT, unit="mm"),
+    "parts": Key("int", required=False, default=1, rule=Range(1, MAX_PARTS)),
     "phase_deg": Key(
-        "float", required=False, unit="deg", doc="stored tooth-gap phase of a pre-cut gear (C at a gap)"
+        "float",
+        required=False,
+        rule=Range(-360, 360),
+        unit="deg",
+        doc="stored tooth-gap phase of a pre-cut gear (C at a gap)",
     ),
 }
 
 CUT_KEYS: dict[str, Key] = {
     "name": Key("str", required=False, default=""),
-    "depth_mm": Key("float", rule=POSITIVE, unit="mm", doc="radial depth below the blank's tip"),
-    "feed_mm_per_rev": Key("float", rule=POSITIVE, unit="mm/rev", doc="axial feed per work revolution"),
-    "hob_speed_rpm": Key("float", rule=POSITIVE, unit="rpm"),
+    "depth_mm": Key(
+        "float", rule=Range(0, 100, lo_open=True), unit="mm", doc="radial depth below the blank's tip"
+    ),
+    "feed_mm_per_rev": Key(
+        "float", rule=Range(0.001, 100), unit="mm/rev", doc="axial feed per work revolution"
+    ),
+    "hob_speed_rpm": Key("float", rule=Range(0.1, 20_000), unit="rpm"),
     "method": Key("str", required=False, choices=("climb", "conventional")),
     "feed_direction": Key("str", required=False, choices=("down", "up")),
 }
 
 CROWNING_KEYS: dict[str, Key] = {
-    "amount_um": Key("float", rule=NON_NEGATIVE, unit="µm", doc="lead crowning C_beta per flank"),
+    "amount_um": Key("float", rule=Range(0, 1000), unit="µm", doc="lead crowning C_beta per flank"),
 }
 TAPER_KEYS: dict[str, Key] = {"angle_deg": Key("float", rule=Range(-10, 10), unit="deg")}
 DIAGONAL_KEYS: dict[str, Key] = {
-    "shift_per_feed": Key("float", unit="mm/mm", doc="mm of Y per mm of Z (diagonal hobbing)")
+    "shift_per_feed": Key(
+        "float", rule=Range(-10, 10), unit="mm/mm", doc="mm of Y per mm of Z (diagonal hobbing)"
+    )
 }
 
 #: every declared table: (profile kind folder, table heading, keys), in README order

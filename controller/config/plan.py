@@ -20,7 +20,8 @@ Geometry (machine frame of docs/sign-conventions.md, X = centre distance):
 * The hob's ramp is limited so that the table can follow it: at most 95 % of the table's
   speed and 50 % of its acceleration through the ratio ``|K_B|``.
 
-A dry run keeps X ``depth + clearance`` further out: everything moves, nothing is cut.
+A dry run keeps X further out by :attr:`JobPlan.dry_offset`: the deepest point of every
+pass is then the clearance position.  Everything moves, nothing is cut.
 The measure-and-correct infeed (``infeed_correction_mm``, + = X further out) applies to the
 last cut only.
 """
@@ -72,8 +73,13 @@ class JobPlan:
 
     @property
     def dry_offset(self) -> float:
-        """How much further out X stays in a dry run, mm."""
-        return (self.max_depth_mm + self.job.clearance_mm) if self.dry_run else 0.0
+        """How much further out X stays in a dry run, mm: by construction the deepest X of
+        every pass (crowning, taper and the infeed correction included) is then the
+        clearance position ``X_touch + clearance``, so a dry run never enters the blank."""
+        if not self.dry_run:
+            return 0.0
+        deepest = min(self._x_depth_wet(i) for i in range(len(self.job.cuts))) + self.x_excursion_mm()[0]
+        return max(self.x_touch + self.job.clearance_mm - deepest, 0.0)
 
     @property
     def x_clear(self) -> float:
@@ -98,12 +104,19 @@ class JobPlan:
     def pass_length_mm(self) -> float:
         return self.face_mm + 2 * self.approach_mm
 
-    def x_depth(self, cut_index: int) -> float:
-        """X at the full depth of a cut (before crowning and taper), mm."""
+    def pass_time_s(self, cut_index: int) -> float:
+        """Duration of a cut's axial pass at its feed, s."""
+        return self.pass_length_mm / self.feed_mm_per_s(cut_index)
+
+    def _x_depth_wet(self, cut_index: int) -> float:
         depth = self.job.cuts[cut_index].depth_mm
         if cut_index == len(self.job.cuts) - 1:
             depth -= self.infeed_correction_mm
-        return self.x_touch - depth + self.dry_offset
+        return self.x_touch - depth
+
+    def x_depth(self, cut_index: int) -> float:
+        """X at the full depth of a cut (before crowning and taper), mm."""
+        return self._x_depth_wet(cut_index) + self.dry_offset
 
     def x_profile(self, x_depth: float, z: float) -> float:
         """X(z) on a pass: crowning and taper about mid-face, z clamped to the face."""
@@ -117,12 +130,23 @@ class JobPlan:
             x += zc * math.tan(math.radians(j.taper_deg))
         return x
 
+    def x_excursion_mm(self) -> tuple[float, float]:
+        """Lowest and highest change of X along the face from crowning and taper, mm (the
+        extremes of a parabola plus a line lie at the face ends or the vertex)."""
+        b = self.face_mm
+        zs = [0.0, b / 2, b]
+        j = self.job
+        if j.crowning_um and j.taper_deg:
+            k = (j.crowning_um / 1000.0) / math.tan(j.gear.alpha_n_rad) * 4 / b**2
+            zs.append(b / 2 + math.tan(math.radians(j.taper_deg)) / (2 * k))
+        xs = [self.x_profile(0.0, z) for z in zs]
+        return min(xs), max(xs)
+
     def x_range(self, cut_index: int) -> tuple[float, float]:
         """Lowest and highest X of a cut's pass (crowning and taper included), mm."""
         xd = self.x_depth(cut_index)
-        zs = (0.0, self.face_mm / 2, self.face_mm)
-        xs = [self.x_profile(xd, z) for z in zs]
-        return min(xs), max(xs)
+        lo, hi = self.x_excursion_mm()
+        return xd + lo, xd + hi
 
     def y_walk(self) -> list[float]:
         """Every Y the job sets, in order: the first part's shift, then per part the shift
@@ -155,6 +179,20 @@ class JobPlan:
         cut = self.job.cuts[cut_index]
         return cut.feed_mm_per_rev * cut.hob_speed_rpm * self.job.hob.starts / self.job.gear.teeth / 60.0
 
+    def z_velocity(self, cut_index: int) -> float:
+        """Signed axial feed speed of a cut's pass, mm/s (down: Z decreases)."""
+        return self.job.cuts[cut_index].feed_direction.sign * self.feed_mm_per_s(cut_index)
+
+    def table_velocity(self, cut_index: int) -> float:
+        """Signed table speed during a cut's pass, deg/s: Theorem A' on the machine axes,
+        ``dC/dt = K_B dB/dt + K_Y dy/dt + K_Z dz/dt`` (the differential and the diagonal
+        shift included)."""
+        rel = self.rel
+        vz = self.z_velocity(cut_index)
+        vy = self.job.diagonal_shift_per_feed * vz
+        rad_per_s = rel.k_y_rad_per_mm * vy + rel.k_z_rad_per_mm * vz
+        return float(rel.k_b) * self.hob_velocity(cut_index) + math.degrees(rad_per_s)
+
     @property
     def k_b(self) -> float:
         """|table turns per hob turn|."""
@@ -176,6 +214,26 @@ class JobPlan:
             m.axes["B"].max_accel_units_per_s2,
             HOB_ACCEL_SHARE * m.axes["C"].max_accel_units_per_s2 / self.k_b,
         )
+
+    @property
+    def stop_time_s(self) -> float:
+        """The common time in which the coupled axes (B, C, Z and, diagonal, Y) can stop
+        from the job's highest speeds, each within its own acceleration limit: the longest
+        of their stopping times.  The drives' own stop ramps are set from it so that, stopping
+        on their own, all of them reach standstill together."""
+        m = self.job.machine
+        cuts = range(len(self.job.cuts))
+        v_b = max(abs(self.hob_velocity(i)) for i in cuts)
+        v_c = max(abs(self.table_velocity(i)) for i in cuts)
+        v_z = max(self.feed_mm_per_s(i) for i in cuts)
+        times = [
+            v_b / self.hob_amax_deg_per_s2,
+            v_c / m.axes["C"].max_accel_units_per_s2,
+            v_z / m.axes["Z"].max_accel_units_per_s2,
+        ]
+        if "Y" in m.axes and self.job.diagonal_shift_per_feed:
+            times.append(abs(self.job.diagonal_shift_per_feed) * v_z / m.axes["Y"].max_accel_units_per_s2)
+        return max(times)
 
     def time_left_s(self, part: int, cut_index: int, fraction: float) -> float:
         """Cutting time left from ``fraction`` of the pass of cut ``cut_index`` of part

@@ -9,8 +9,21 @@ entry point accepts the bus spec and, with ``simulate = true``, has an embedded
 simulator; every axis address is one of its protocol; every drive profile is of the
 bus's protocol, offers a cyclic mode and supports the machine's cycle.
 
+**Axis rules**: every axis resolves at least :data:`MIN_ROTARY_COUNTS_PER_REV` counts per
+revolution (rotary) or :data:`MIN_LINEAR_COUNTS_PER_MM` per mm (linear); its ``max_speed``
+in counts/s fits the drives' INT32 velocities; a rotary axis turns less than
+:data:`MAX_ROTARY_DEG_PER_CYCLE` per cycle (the unwrapping of the positions needs it).
+
 **Job rules** (:func:`job_problems`), in machine units, from the job's plan
 (:class:`~hobsync.controller.config.plan.JobPlan`):
+
+* the blank: above the gear's root diameter (else nothing is cut) and at most
+  :data:`BLANK_OVER_TIP_MODULES` modules above its tip diameter; the deepest cut stays
+  outside the work axis;
+* crowning and taper change X along the face by at most a quarter of the tooth depth;
+* the hob shift: every Y the job sets (first part, between parts, diagonal passes) stays
+  within half the hob's length of its middle;
+* every axial pass takes at most :data:`MAX_PASS_TIME_S`;
 
 * speeds: the hob speed of every cut within ``axes.B.max_speed``, the table speed it
   gives (hob rpm x starts / teeth) within ``axes.C.max_speed``; the axial feed within
@@ -40,13 +53,19 @@ from .model import Job, Machine
 from .plan import JobPlan
 
 CYCLIC_MODES = frozenset({Mode.CSP, Mode.CSV, Mode.PROFILE_VELOCITY})
+MIN_ROTARY_COUNTS_PER_REV = 36_000  #: counts per axis revolution (36 arcsec)
+MIN_LINEAR_COUNTS_PER_MM = 1000  #: counts per mm (1 µm)
+INT32_LIMIT = 1 << 31  #: drive velocities (0x60FF, 0x60B1, 0x606C) are INT32 counts/s
+MAX_ROTARY_DEG_PER_CYCLE = 90.0  #: positions unwrap by the shortest difference: less than half a turn
+BLANK_OVER_TIP_MODULES = 4.0  #: the blank may be this many modules above the tip diameter
+MAX_PASS_TIME_S = 24 * 3600.0  #: one axial pass at most a day
 
 
 def machine_problems(machine: Machine, drives: Mapping[Path, Any]) -> list[Problem]:
     """Rules across a machine's buses, axes and drive profiles (see the module docstring).
     ``drives``: resolved drive-profile path -> the validated profile (None if it failed)."""
     f = machine.file
-    out: list[Problem] = []
+    out: list[Problem] = axis_problems(machine)
     installed = registry.available()
     factories: dict[str, Any] = {}
     for name, bus in machine.buses.items():
@@ -193,6 +212,142 @@ def _travel_problems(job: Job, plan: JobPlan) -> list[Problem]:
     return out
 
 
+def _blank_problems(job: Job, plan: JobPlan) -> list[Problem]:
+    g = job.gear
+    out: list[Problem] = []
+    blank, root, tip = job.blank_diameter_mm, 2 * g.root_radius_mm, 2 * g.tip_radius_mm
+    if blank <= root:
+        out.append(
+            Problem(
+                job.file,
+                "job.blank_diameter_mm",
+                f"{blank:g} mm is not above the gear's root diameter {root:.3f} mm: "
+                "the hob would cut nothing",
+            )
+        )
+    elif blank > tip + 2 * BLANK_OVER_TIP_MODULES * g.normal_module_mm:
+        most = tip + 2 * BLANK_OVER_TIP_MODULES * g.normal_module_mm
+        out.append(
+            Problem(
+                job.file,
+                "job.blank_diameter_mm",
+                f"{blank:g} mm is more than {BLANK_OVER_TIP_MODULES:g} modules above the gear's tip diameter "
+                f"{tip:.3f} mm: at most {most:.3f} mm",
+            )
+        )
+    bottom = blank / 2 - plan.max_depth_mm
+    if bottom <= 0:
+        out.append(
+            Problem(
+                job.file,
+                "cuts.depth_mm",
+                f"the deepest cut reaches radius {bottom:.3f} mm: through the work axis",
+            )
+        )
+    lo, hi = plan.x_excursion_mm()
+    tooth_depth = g.tip_radius_mm - g.root_radius_mm
+    if hi - lo > tooth_depth / 4:
+        key = "crowning.amount_um" if job.crowning_um else "taper.angle_deg"
+        out.append(
+            Problem(
+                job.file,
+                key,
+                f"crowning and taper move X by {hi - lo:.3f} mm along the face: more than a quarter of the "
+                f"tooth depth {tooth_depth:.3f} mm",
+            )
+        )
+    return out
+
+
+def _shift_problems(job: Job, plan: JobPlan) -> list[Problem]:
+    """Every Y the job sets within half the hob's length (Y = 0: the hob's middle)."""
+    half = job.hob.length_mm / 2
+    if abs(job.hob_shift_mm) > half:
+        return [
+            Problem(
+                job.file,
+                "job.hob_shift_mm",
+                f"{job.hob_shift_mm:g} mm is beyond half the hob's length ({half:g} mm)",
+            )
+        ]
+    walk = plan.y_walk()
+    worst = max(walk, key=abs)
+    if abs(worst) <= half:
+        return []
+    key = "diagonal.shift_per_feed" if job.diagonal_shift_per_feed else "job.shift_between_parts_mm"
+    return [
+        Problem(
+            job.file,
+            key,
+            f"the hob shift reaches Y = {worst:.3f} mm over the job ({job.parts} parts, "
+            f"{len(job.cuts)} cuts): beyond half the hob's length ({half:g} mm)",
+        )
+    ]
+
+
+def _time_problems(job: Job, plan: JobPlan) -> list[Problem]:
+    out: list[Problem] = []
+    for i, cut in enumerate(job.cuts):
+        t = plan.pass_time_s(i)
+        if t > MAX_PASS_TIME_S:
+            out.append(
+                Problem(
+                    job.file,
+                    f"cuts[{i}].feed_mm_per_rev",
+                    f"the pass of {plan.pass_length_mm:.1f} mm at {plan.feed_mm_per_s(i) * 60:.4g} mm/min "
+                    f"({cut.feed_mm_per_rev:g} mm/rev, {cut.hob_speed_rpm:g} rpm) takes {t / 3600:.3g} h: "
+                    f"at most {MAX_PASS_TIME_S / 3600:g} h",
+                )
+            )
+    return out
+
+
+def axis_problems(machine: Machine) -> list[Problem]:
+    """Encoder resolution, INT32 velocities and the turn per cycle of every axis."""
+    out: list[Problem] = []
+    f = machine.file
+    for letter, a in machine.axes.items():
+        per_unit = float(a.counts_per_unit)  # per axis revolution (rotary) or per mm
+        where = f"axes.{letter}.counts_per_rev"
+        if a.rotary and per_unit < MIN_ROTARY_COUNTS_PER_REV:
+            out.append(
+                Problem(
+                    f,
+                    where,
+                    f"{per_unit:.6g} counts per axis revolution: at least {MIN_ROTARY_COUNTS_PER_REV} "
+                    f"(36 arcsec) are needed",
+                )
+            )
+        if not a.rotary and per_unit < MIN_LINEAR_COUNTS_PER_MM:
+            out.append(
+                Problem(
+                    f,
+                    where,
+                    f"{per_unit:.6g} counts per mm: at least {MIN_LINEAR_COUNTS_PER_MM} (1 µm) are needed",
+                )
+            )
+        v_counts = a.max_speed_units_per_s * (per_unit / 360.0 if a.rotary else per_unit) * 1.1
+        if v_counts >= INT32_LIMIT:
+            out.append(
+                Problem(
+                    f,
+                    where,
+                    f"max_speed {a.max_speed:g} is {v_counts:.4g} counts/s (with 10 % margin): beyond "
+                    "the drives' INT32 velocity range",
+                )
+            )
+        if a.rotary and a.max_speed_units_per_s * machine.cycle_s > MAX_ROTARY_DEG_PER_CYCLE:
+            out.append(
+                Problem(
+                    f,
+                    f"axes.{letter}.max_speed",
+                    f"{a.max_speed:g} rpm turns the axis {a.max_speed_units_per_s * machine.cycle_s:.1f} "
+                    f"deg per {machine.cycle_s * 1e3:g} ms cycle: at most {MAX_ROTARY_DEG_PER_CYCLE:g} deg",
+                )
+            )
+    return out
+
+
 def _option_problems(job: Job, infeed_correction_mm: float, sensor: Any) -> list[Problem]:
     out: list[Problem] = []
     if sensor is not None:
@@ -235,4 +390,7 @@ def job_problems(
     if out:
         return out
     plan = JobPlan.of(job, dry_run=dry_run, infeed_correction_mm=infeed_correction_mm)
-    return _speed_problems(job, plan) + _travel_problems(job, plan)
+    out = _blank_problems(job, plan) + _shift_problems(job, plan)
+    if out:  # the travel below is not meaningful for such a job
+        return out
+    return _speed_problems(job, plan) + _time_problems(job, plan) + _travel_problems(job, plan)

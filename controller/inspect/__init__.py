@@ -3,8 +3,9 @@
 ``inspect_record(PATH)`` reads a run record (:mod:`hobsync.controller.record.format`),
 envelopes the hob's recorded motion (:mod:`.envelope`), measures the cut gear like a
 gear-measuring machine (:mod:`.measure`) and grades it by ISO 1328-1:2013
-(:mod:`.iso1328`).  :mod:`.report` prints it and draws the charts; :mod:`.cli` is the
-``hobsync inspect`` command.  docs/inspection.md describes the method and its accuracy.
+(:mod:`.iso1328`); :mod:`.consistency` refuses a record whose meta contradicts its
+motion.  :mod:`.report` prints it and draws the charts; ``hobsync inspect`` is
+:mod:`hobsync.controller.cli.inspect`.  docs/inspection.md describes the method and its accuracy.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 from hobsync.controller.errors import Problem, ProfileError
 from hobsync.controller.kinematics.helicoid import Gear, Hob
 
-from . import iso1328
+from . import consistency, iso1328
 from .envelope import EnvelopeParams, Trajectory
 from .measure import InspectionError, InspectionParams, Measurement, measure_gear
 
@@ -45,7 +46,7 @@ class Inspection:
     measurement: Measurement
     classes: dict[str, int]  #: per quantity (worst flank), see iso1328.TOLERANCE_OF
     overall_class: int  #: the coarsest class of f_pt, F_p, F_alpha, F_beta
-    tolerances_um: dict[str, float]  #: the tolerances of the overall class
+    tolerances_um: dict[str, float]  #: the tolerances of the overall class (rounded, clause 5.2.3)
     iso_range_notes: list[str]
 
     def to_dict(self) -> dict[str, Any]:
@@ -59,6 +60,7 @@ class Inspection:
                 "overall_class": self.overall_class,
                 "graded_by": list(GRADED),
                 "tolerances_of_overall_class_um": self.tolerances_um,
+                "rounding": iso1328.ROUNDING_RULE,
                 "out_of_range": self.iso_range_notes,
             },
             "settings": m.settings,
@@ -67,7 +69,8 @@ class Inspection:
 
 
 def grade(m: Measurement, gear: Gear) -> tuple[dict[str, int], int, dict[str, float], list[str]]:
-    """ISO 1328-1:2013 classes of a measurement for ``gear``'s size."""
+    """ISO 1328-1:2013 classes of a measurement for ``gear``'s size, graded against the
+    tolerances rounded as clause 5.2.3 says (:func:`.iso1328.class_of`)."""
     mn, d, b = gear.normal_module_mm, 2 * gear.pitch_radius_mm, gear.face_width_mm
     worst = m.summary()["worst"]
     worst["F_r"] = m.runout_um
@@ -77,7 +80,8 @@ def grade(m: Measurement, gear: Gear) -> tuple[dict[str, int], int, dict[str, fl
     overall = max(classes[q] for q in GRADED)
     a = min(overall, iso1328.CLASS_MAX)
     tols = {
-        iso1328.TOLERANCE_OF[q]: iso1328.tolerance_um(iso1328.TOLERANCE_OF[q], a, mn, d, b) for q in classes
+        iso1328.TOLERANCE_OF[q]: iso1328.tolerance_rounded_um(iso1328.TOLERANCE_OF[q], a, mn, d, b)
+        for q in classes
     }
     notes = iso1328.out_of_range(gear.teeth, mn, d, b, gear.helix_angle_deg)
     return classes, overall, tols, notes
@@ -99,11 +103,18 @@ def inspect_arrays(
     if gear is None or hob is None:
         gear, hob = gear_and_hob(meta, source)
     act = Trajectory.from_arrays(arrays, "act", float(meta["swivel_deg"]))
+    if act.t_s.size < 2:
+        rule = f"{act.t_s.size} cycles with every actual position known: nothing to envelope"
+        raise ProfileError([Problem(source, "arrays.act_*", rule)])
     cmd = None
-    if params.compare_commanded and all(f"cmd_{a}" in arrays for a in "BCXYZ"):
-        differs = any(not np.array_equal(arrays[f"cmd_{a}"], arrays[f"act_{a}"]) for a in "BCXYZ")
-        if differs:
+    has_cmd = all(f"cmd_{a}" in arrays for a in "BCXYZ")
+    if params.compare_commanded and has_cmd:
+        same = all(np.array_equal(arrays[f"cmd_{a}"], arrays[f"act_{a}"], equal_nan=True) for a in "BCXYZ")
+        if not same:
             cmd = Trajectory.from_arrays(arrays, "cmd", float(meta["swivel_deg"]))
+            if cmd.t_s.size < 2:
+                rule = f"{cmd.t_s.size} cycles with every commanded position known: no tooth phase"
+                raise ProfileError([Problem(source, "arrays.cmd_*", rule)])
     job = meta.get("job", {}) if isinstance(meta.get("job"), dict) else {}
     face_z0 = float(job.get("face_z0_mm", 0.0) or 0.0)
     blank = job.get("blank_diameter_mm")
@@ -113,14 +124,28 @@ def inspect_arrays(
     except InspectionError as exc:
         raise ProfileError([Problem(source, "arrays.act_*", str(exc))]) from exc
     if cmd is None and params.compare_commanded:
-        m.phase_um = 0.0 if all(f"cmd_{a}" in arrays for a in "BCXYZ") else None
+        m.phase_um = 0.0 if has_cmd else None
     classes, overall, tols, notes = grade(m, gear)
     return Inspection(source, m, classes, overall, tols, notes)
 
 
 def inspect_record(path: str | Path, params: InspectionParams | None = None) -> Inspection:
-    """Read, validate and inspect the record at ``path`` (bad input: ProfileError)."""
-    from hobsync.controller.record.format import read_record, record_files
+    """Read, validate and inspect the record at ``path`` (bad input: ProfileError).
 
+    Besides the record format, the meta must describe a gear the measurement can
+    evaluate and must not contradict the motion (:mod:`.consistency`): its cycle against
+    the time steps (before the envelope), its tooth count, hand and helix angle against
+    the measured ones (after).  :func:`inspect_arrays` grades whatever it is given."""
+    from hobsync.controller.record.format import gear_and_hob, read_record, record_files
+
+    source = str(record_files(path)[0])
     arrays, meta = read_record(path)
-    return inspect_arrays(arrays, meta, params, source=str(record_files(path)[0]))
+    gear, hob = gear_and_hob(meta, source)
+    problems = consistency.before_measuring(source, arrays, meta, gear, hob)
+    if problems:
+        raise ProfileError(problems)
+    ins = inspect_arrays(arrays, meta, params, source=source, gear=gear, hob=hob)
+    problems = consistency.against_motion(source, ins.measurement, gear)
+    if problems:
+        raise ProfileError(problems)
+    return ins

@@ -50,6 +50,14 @@ from hobsync.controller.kinematics.helicoid import Hob, inv
 
 GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 TWO_PI = 2.0 * math.pi
+#: the most (coarse instant, thread turn) candidates of one ring: a hobbing motion has a
+#: few thread turns in a ring at a time; a motion that puts millions there is not one
+#: (and would take gigabytes)
+MAX_RING_CANDIDATES = 8_000_000
+
+
+class InspectionError(ValueError):
+    """The record does not show a cut gear (raised as a ProfileError by the callers)."""
 
 
 @dataclass(frozen=True)
@@ -302,6 +310,11 @@ def _coarse(
         n_k = int(np.max(k_max - k_min)) + 1
         if n_k <= 0:
             continue
+        if n_k * ci.size > MAX_RING_CANDIDATES:
+            raise InspectionError(
+                f"the ring r = {r:.4g} mm, z = {z:.4g} mm meets {n_k} thread turns at one instant: "
+                "not the motion of a hob in a gear"
+            )
         kk = k_min[:, None] + np.arange(n_k)[None, :]
         use = kk <= k_max[:, None]
         rows = np.broadcast_to(np.arange(ci.size)[:, None], kk.shape)[use]

@@ -22,10 +22,18 @@ runout F_rT           0.9 F_pT                                              (ann
 
 The formula numbers are those cited by public implementations of the 2013 edition (the
 standard's text itself was not available to us); f_pT and f_faT agree between two
-independent ones.  The formulae are evaluated unrounded: the standard also rounds the
-tabulated values, which moves a class boundary by less than 0.05 um below 10 um.  The
-standard's range of application (5 <= z <= 1000, 5 <= d <= 15000 mm, 0.5 <= m_n <= 70 mm,
-4 <= b <= 1200 mm, beta <= 45 deg) is checked by :func:`out_of_range`.
+independent ones.
+
+**Rounding (clause 5.2.3).**  A class's tolerance is computed from the formula and then
+rounded: above 10 um to a whole um, from 5 to 10 um to 0.5 um, below 5 um to 0.1 um
+(:func:`round_tolerance_um`, halves rounded up).  The rounding moves a tolerance by up to
+0.5 um above 10 um, 0.25 um from 5 to 10 um and 0.05 um below 5 um.  Classes are graded
+against the **rounded** tolerances (:func:`class_of`, :func:`tolerance_rounded_um`), as
+the standard says; :func:`tolerance_um` is the unrounded formula and :func:`class_exact`
+the fractional class from it.
+
+The standard's range of application (5 <= z <= 1000, 5 <= d <= 15000 mm,
+0.5 <= m_n <= 70 mm, 4 <= b <= 1200 mm, beta <= 45 deg) is checked by :func:`out_of_range`.
 """
 
 from __future__ import annotations
@@ -69,13 +77,36 @@ def tolerance_um(name: str, tolerance_class: float, m_n_mm: float, d_mm: float, 
     return _BASE[name](m_n_mm, d_mm, b_mm) * math.sqrt(2.0) ** (tolerance_class - 5)
 
 
+#: the rule, as the report states it
+ROUNDING_RULE = (
+    "tolerances rounded per ISO 1328-1:2013 clause 5.2.3 (above 10 um to 1 um, 5 to 10 um to "
+    "0.5 um, below 5 um to 0.1 um) and graded against the rounded values"
+)
+
+
+def round_tolerance_um(value_um: float) -> float:
+    """A tolerance rounded as clause 5.2.3 says: above 10 um to a whole um, from 5 um to
+    10 um to 0.5 um, below 5 um to 0.1 um; a half step rounds up."""
+    step_tenths = 10 if value_um > 10.0 else 5 if value_um >= 5.0 else 1
+    # count in tenths of a micrometre (rounded off float noise), so that 5.25 is a half step
+    tenths = round(value_um * 10.0, 9)
+    return math.floor(tenths / step_tenths + 0.5) * step_tenths / 10.0
+
+
+def tolerance_rounded_um(name: str, tolerance_class: int, m_n_mm: float, d_mm: float, b_mm: float) -> float:
+    """The tolerance ``name`` for class ``A`` as the standard tabulates it: the formula
+    (:func:`tolerance_um`) rounded by :func:`round_tolerance_um`, um."""
+    return round_tolerance_um(tolerance_um(name, tolerance_class, m_n_mm, d_mm, b_mm))
+
+
 def class_of(measured: str, value_um: float, m_n_mm: float, d_mm: float, b_mm: float) -> int:
-    """The finest class whose tolerance the measured deviation ``|value_um|`` meets;
-    ``CLASS_MAX + 1`` (12) means worse than class 11."""
-    tol5 = tolerance_um(TOLERANCE_OF[measured], 5, m_n_mm, d_mm, b_mm)
+    """The finest class whose rounded tolerance (:func:`tolerance_rounded_um`) the
+    measured deviation ``|value_um|`` meets; ``CLASS_MAX + 1`` (12) means worse than
+    class 11."""
+    name = TOLERANCE_OF[measured]
     v = abs(value_um)
     for a in range(CLASS_MIN, CLASS_MAX + 1):
-        if v <= tol5 * math.sqrt(2.0) ** (a - 5) * (1 + 1e-12):
+        if v <= tolerance_rounded_um(name, a, m_n_mm, d_mm, b_mm) * (1 + 1e-12):
             return a
     return CLASS_MAX + 1
 

@@ -31,17 +31,17 @@ import numpy as np
 
 from hobsync.controller.kinematics.helicoid import Gear, Hob, inv, inv_inverse
 
-from .envelope import EnvelopeParams, HobModel, Passages, Trajectory, envelope_passages
+from .envelope import EnvelopeParams, HobModel, InspectionError, Passages, Trajectory, envelope_passages
 
 TWO_PI = 2.0 * math.pi
 #: a helix angle below this counts as spur, deg
 SPUR_HELIX_DEG = 0.01
 #: the number of teeth must come out this close to a whole number
 TEETH_WHOLE_TOL = 0.01
-
-
-class InspectionError(ValueError):
-    """The record does not show a cut gear (raised as a ProfileError by the callers)."""
+#: a motion indexing more tooth spaces per table turn than this does not show a gear
+MAX_TEETH = 10_000
+#: an evaluation range (roll length, face) shorter than this cannot be measured, mm
+MIN_RANGE_MM = 1e-6
 
 
 @dataclass(frozen=True)
@@ -107,7 +107,9 @@ class Measurement:
     span_mm: np.ndarray  #: W_k per tooth group
     runout_um: float  #: F_r, ball touching at the reference circle of the nominal gear
     root_diameter_mm: float
-    phase_um: float | None  #: tooth phase vs the commanded motion at the reference circle (+ = +theta)
+    #: tooth phase vs the commanded motion at the reference circle (+ = +theta): the mean
+    #: shift of both boundaries of every tooth space
+    phase_um: float | None
     flanks: dict[str, FlankData]
     roll_mm: np.ndarray  #: profile abscissa: roll length sqrt(r^2 - r_b^2)
     profile_radii_mm: np.ndarray
@@ -182,6 +184,11 @@ def count_teeth(p: Passages, ring: int) -> tuple[int, float]:
     o = np.argsort(k)
     dk, dth = np.diff(k[o]), np.diff(th[o])
     step = float(np.median(dth[dk == 1])) if np.any(dk == 1) else float(np.median(dth / dk))
+    if not (math.isfinite(step) and abs(step) * MAX_TEETH > TWO_PI):
+        raise InspectionError(
+            f"the table turned {abs(step):.3g} rad between thread passages: not the motion of a gear "
+            f"of at most {MAX_TEETH} teeth"
+        )
     exact = TWO_PI / abs(step)
     return round(exact), exact
 
@@ -254,6 +261,11 @@ def _layout(
     # evaluation ranges
     r_form = form_radius_mm(gear, root_r)
     l_lo, l_hi = math.sqrt(max(r_form**2 - rb**2, 0.0)), math.sqrt(ra**2 - rb**2)
+    if not l_hi - l_lo > MIN_RANGE_MM:
+        raise InspectionError(
+            f"the profile evaluation range is empty: the form circle (d = {2 * r_form:.4f} mm) is not "
+            f"below the tip circle (d = {2 * ra:.4f} mm)"
+        )
     margin = params.profile_margin * (l_hi - l_lo)
     roll = np.linspace(l_lo + margin, l_hi - margin, params.profile_points)
     radii = np.sqrt(rb**2 + roll**2)
@@ -266,6 +278,8 @@ def _layout(
     else:
         n_hel = params.helix_points_min
     zs = np.linspace(face_z0_mm + trim, face_z0_mm + b - trim, n_hel)
+    if not zs[-1] - zs[0] > MIN_RANGE_MM:
+        raise InspectionError(f"the helix evaluation range is empty (face width b = {b:.4g} mm)")
     rings = [(rp, z_mid)] + [(float(r), z_mid) for r in radii] + [(rp, float(z)) for z in zs]
     return _Layout(root_r, feed_mm, r_form, roll, radii, zs, z_mid, rings)
 
@@ -369,12 +383,16 @@ def _phase_um(
     rp: float,
 ) -> tuple[float | None, int]:
     """The tooth phase of the cut against the commanded motion at the reference circle, µm
-    (None without a commanded motion), and the envelope evaluations it took."""
+    (None without a commanded motion), and the envelope evaluations it took.
+
+    The phase is the mean shift of *both* boundaries (lower and upper) of every tooth space
+    between the actual and the commanded cut: a change of tooth thickness (an X offset)
+    moves the two the opposite way and leaves it unchanged; a rotation moves both alike."""
     if commanded is None:
         return None, 0
     pc = envelope_passages(commanded, hm, lay.rings[:1], params.envelope)
-    ec = _gap_extremes(pc, 1, teeth)[1, 0]
-    act = ext_actual[1, 0]
+    ec = _gap_extremes(pc, 1, teeth)[:, 0]
+    act = ext_actual[:, 0]
     ok = np.isfinite(ec) & np.isfinite(act)
     if not ok.any():
         return None, int(pc.evaluations)

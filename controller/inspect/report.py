@@ -122,6 +122,7 @@ def print_report(ins: Inspection, console: Any | None = None) -> None:
         f"ISO 1328-1:2013 flank tolerance class (f_pt, F_p, F_alpha, F_beta): "
         f"[bold]{_class_text(ins.overall_class)}[/]  (tolerances shown for class {a})"
     )
+    con.print(f"rounding: {iso1328.ROUNDING_RULE}")
     for note in ins.iso_range_notes:
         con.print(f"note: outside ISO 1328-1:2013's range of application: {note}")
     st, ac = m.settings, m.accounting

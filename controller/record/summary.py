@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .format import COUPLING_STATES, PHASE_CODES
+from .format import COUPLING_STATES, PHASE_CODES, run_outcome
 
 
 def summarize(values_um: Any, r_p_mm: float | None = None) -> dict[str, float]:
@@ -43,21 +43,34 @@ def summarize_record(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> dic
     stopping = arrays.get("stopping", np.zeros_like(e)) > 0
     cutting = (arrays.get("phase", np.zeros_like(e)) == PHASE_CODES["cut"]) & engaged & ~stopping
     coupled = arrays.get("coupling", np.zeros_like(e)) != COUPLING_STATES.index("disengaged")
-    gear = meta.get("gear", {})
-    r_p = (
-        gear.get("normal_module_mm", 0)
-        * gear.get("teeth", 0)
-        / 2
-        / math.cos(math.radians(gear.get("helix_angle_deg", 0)))
-    )
+    r_p = _pitch_radius_mm(meta)
     t = arrays["t_s"]
     return {
         "time_s": float(t[-1] - t[0]) if t.size else 0.0,
         "cycles": int(t.size),
-        "cutting": summarize(e[cutting], r_p or None),
-        "coupled": summarize(e[coupled], r_p or None),
-        "stop": summarize(e[stopping & coupled], r_p or None),
+        "cutting": summarize(e[cutting], r_p),
+        "coupled": summarize(e[coupled], r_p),
+        "stop": summarize(e[stopping & coupled], r_p),
     }
+
+
+def _pitch_radius_mm(meta: dict[str, Any]) -> float | None:
+    """The reference radius of the record's gear, or None when its meta does not give a
+    positive finite one (the summary then has no arcsec)."""
+    gear = meta.get("gear", {})
+    values = [gear.get(k, 0) for k in ("normal_module_mm", "teeth", "helix_angle_deg")]
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+        return None
+    m_n, z, beta_deg = values
+    cos_b = math.cos(math.radians(beta_deg))
+    r_p = m_n * z / 2 / cos_b if cos_b > 0 else math.inf
+    return r_p if math.isfinite(r_p) and r_p > 0 else None
+
+
+OUTCOME_TEXT = {
+    "completed": "completed",
+    "unknown": "unknown: the record has no result (recovered from a run killed before it closed it)",
+}
 
 
 def summary_text(
@@ -88,10 +101,11 @@ def summary_text(
             )
     faults = [e for e in events if e.get("kind") in ("alarm", "fault", "error")]
     stops = [e for e in events if e.get("kind") == "stop"]
-    result = meta.get("result", {})
-    t.add_row("result", "completed" if result.get("completed") else f"stopped: {result.get('stop_reason')}")
+    result = meta.get("result") if isinstance(meta.get("result"), dict) else {}
+    outcome = run_outcome(meta)
+    t.add_row("result", OUTCOME_TEXT.get(outcome, f"stopped: {result.get('stop_reason')}"))
     if meta.get("dry_run"):
-        t.add_row("dry run", "yes: X stayed clear of the blank, nothing was cut")
+        t.add_row("dry run", _dry_run_line(arrays, meta))
     if meta.get("infeed_correction_mm"):
         span = meta.get("measured_span_mm")
         t.add_row(
@@ -106,7 +120,8 @@ def summary_text(
         t.add_row("tooth-gap phase obtained (job.phase_deg)", f"{result['phase_deg']:.6f} deg")
     t.add_row("faults / alarms", str(len(faults)) if faults else "none")
     for e in faults[:10]:
-        t.add_row(f"  t = {e.get('t_s', 0):.3f} s {e.get('axis', '') or ''}", str(e.get("message", ""))[:100])
+        at = "?" if e.get("t_s") is None else f"{e['t_s']:.3f}"
+        t.add_row(f"  t = {at} s {e.get('axis', '') or ''}", str(e.get("message", ""))[:100])
     for e in stops[-2:]:
         t.add_row("  stop", str(e.get("message", ""))[:100])
     return t
@@ -141,3 +156,17 @@ def plot(arrays: dict[str, np.ndarray], path: str, *, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def _dry_run_line(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> str:
+    """What the record says of a dry run's X: its closest approach to the blank, from the
+    recorded actual positions (not a claim)."""
+    x = arrays.get("act_X")
+    touch = meta.get("x_touch_mm")
+    known = x[np.isfinite(x)] if x is not None else np.zeros(0)
+    if not isinstance(touch, int | float) or not known.size:
+        return "yes (the record does not say how near X came to the blank)"
+    gap = float(known.min()) - float(touch)
+    if gap >= 0:
+        return f"yes: X stayed {gap:.3f} mm clear of the blank's tip, nothing was cut"
+    return f"yes, but X came {-gap:.3f} mm inside the blank's tip: the hob touched the blank"

@@ -12,6 +12,22 @@ Every cycle, after the sequence has set the motions and they were stepped:
    follows its own motion;
 4. each ACTIVE drive gets its setpoint (an axis homing on its own gets none, or its drive's
    quick stop during a stop).  A refused write is an alarm, never swallowed.
+
+**The drives' own stop ramps** (:attr:`~hobsync.drivers.base.Setpoint.stop_decel_counts_per_s2`,
+CiA 402 0x6085, for drives with ``Capabilities.stop_ramp``).  When a drive stops on its own
+(its fault reaction, its quick stop when the master is lost) the master can no longer keep
+the coupling.  So each coupled axis (B, C, Z, Y) gets the deceleration ``v_ref / T``: its
+speed in the present cut (the cut's hob speed, the table speed of Theorem A' with the
+differential and the diagonal shift, the cut's axial feed, the diagonal shift speed) over
+one common time ``T = JobPlan.stop_time_s`` (the slowest of the coupled axes' stopping
+times from the job's highest speeds).  All coupled axes move
+in proportion to the hob speed (the table by the ratio, Z by the feed per revolution), so at
+any moment of a ramp they all stop on these decelerations in the same time, and keep the
+ratio.  The values change only from cut to cut, so the RPDO that carries 0x6085 (sent on
+change) costs no bus load while a job runs.  The error of such a stop is the skew between
+the drives' reaction starts times the table speed at the pitch circle, plus the drives'
+different loop dynamics; docs/runtime.md gives the bound.  X and A get their own acceleration
+limit (they are not coupled).
 """
 
 from __future__ import annotations
@@ -28,6 +44,26 @@ from .monitors import Alarm
 from .stop import StopMode
 
 AlarmSink = Callable[[Alarm], None]
+COUPLED = ("B", "C", "Z", "Y")  #: the axes whose own stop ramps share one stopping time
+
+
+def stop_decel_counts_per_s2(ctx: RunContext, a: Axis) -> int | None:
+    """The drive's own stop ramp for this cycle (see the module docstring); None when the
+    drive does not take one."""
+    if not a.drive.capabilities.stop_ramp:
+        return None
+    own = a.config.max_accel_units_per_s2 * abs(a.per_unit)
+    plan = ctx.plan
+    i = min(max(ctx.cut_index, 0), len(plan.job.cuts) - 1)
+    ref = {
+        "B": abs(plan.hob_velocity(i)),
+        "C": abs(plan.table_velocity(i)),  # the differential included: C stops in step with Z
+        "Z": plan.feed_mm_per_s(i),
+        "Y": abs(plan.job.diagonal_shift_per_feed) * plan.feed_mm_per_s(i),
+    }.get(a.letter, 0.0)
+    if ref <= 0:
+        return max(round(own), 1)
+    return max(round(ref / plan.stop_time_s * abs(a.per_unit)), 1)
 
 
 def _leaders_from(cmd: dict[str, tuple[int, float]]) -> Leaders:
@@ -109,13 +145,18 @@ def commands(ctx: RunContext, t: float, dt: float) -> dict[str, tuple[int, float
 def write_setpoints(
     ctx: RunContext, cmd: dict[str, tuple[int, float]], owner: object, on_alarm: AlarmSink
 ) -> None:
-    """Send every ACTIVE drive its setpoint (see the module docstring)."""
+    """Send every ACTIVE drive its setpoint (see the module docstring); after the stop
+    itself failed (``ctx.drives_stop``) every drive its own quick stop instead."""
     for letter, (counts, vel) in cmd.items():
         a = ctx.axes[letter]
+        if ctx.drives_stop:
+            if a.drive.state is Lifecycle.ACTIVE:
+                _write(a, Setpoint(quick_stop=True), owner, on_alarm, "quick stop refused")
+            continue
         if a.mode is Mode.HOMING:
             _command_homing(ctx, a, owner, on_alarm)
             continue
-        sp = a.setpoint(counts, vel, ctx.period_s)
+        sp = a.setpoint(counts, vel, ctx.period_s, stop_decel_counts_per_s2(ctx, a))
         if a.drive.state is Lifecycle.ACTIVE:
             _write(a, sp, owner, on_alarm, "write refused")
 
@@ -133,7 +174,21 @@ def _command_homing(ctx: RunContext, a: Axis, owner: object, on_alarm: AlarmSink
 def _write(a: Axis, sp: Setpoint, owner: object, on_alarm: AlarmSink, what: str) -> None:
     try:
         a.drive.write(sp, owner=owner)
+        if sp.stop_decel_counts_per_s2 is not None:  # the ramp the drive now stops on by itself
+            a.stop_decel_counts_per_s2 = sp.stop_decel_counts_per_s2
     except DriveError as exc:
         if a.error is None:
             a.error = exc
         on_alarm(Alarm("drive_fault", f"{what}: {exc}", a.letter, exc.code))
+
+
+def drives_quick_stop(ctx: RunContext, owner: object) -> None:
+    """Every ACTIVE drive's own quick stop, when the command step itself failed (from now
+    on every cycle: ``ctx.drives_stop``)."""
+    ctx.drives_stop = True
+    for a in ctx.axes.values():
+        if a.drive.state is Lifecycle.ACTIVE:
+            try:
+                a.drive.write(Setpoint(quick_stop=True), owner=owner)
+            except DriveError as exc:
+                ctx.event("error", f"quick stop refused: {exc}", axis=a.letter)

@@ -52,6 +52,7 @@ class RunContext:
     completed: bool = False  #: the sequence reached the job's end
     limits_armed: bool = False  #: soft limits are supervised once the axes are referenced
     x_retracted: bool = True  #: X is at clearance (set at the end of a stop or the job)
+    drives_stop: bool = False  #: every drive gets its own quick stop instead of setpoints
     #: axes whose machine position is known; the record holds NaN positions before that
     referenced: set[str] = field(default_factory=set)
     homed: list[str] = field(default_factory=list)  #: axes referenced by their drive's homing mode

@@ -166,6 +166,11 @@ class CyclicEngine:
         self.stats = EngineStats()
         self.lockstep_buses = 0  #: buses switched into lockstep by the last run()
         self._period_ns = round(period_s * NS_PER_S)
+        #: (start time, next deadline index, executed cycles): kept across run() calls, so a
+        #: run resumed after an exception continues the same time line and cycle count
+        self._t0: float | None = None
+        self._k = 0
+        self._n = 0
 
     def run(
         self, step: StepFn, *, max_cycles: int | None = None, after: Callable[[], None] | None = None
@@ -176,14 +181,19 @@ class CyclicEngine:
         in any case.  ``end_cycle`` is called for every bus even when ``step`` raised,
         so the drives got their SYNC for the cycle whose actuals were read.  ``after`` runs
         after every bus's ``end_cycle`` (the runtime moves simulated Modbus clocks there).
+        A second call resumes: the deadlines, the cycle times and the cycle numbers go on
+        from where the first call stopped (the runtime resumes after an error to finish the
+        synchronized stop).
         """
         st = self.stats
         clock = self.clock
         period = self.period_s
         perf = time.perf_counter
-        t0 = clock.now_s()
-        k = 0
-        n = 0
+        if self._t0 is None:
+            self._t0 = clock.now_s()
+        t0 = self._t0
+        k = self._k
+        n = self._n
         lockstep = self._enter_lockstep() if clock.simulated else []
         gc_was_enabled = gc.isenabled()
         gc.collect()
@@ -204,6 +214,8 @@ class CyclicEngine:
                     late = start - t_sched
                 st.max_late_s = max(st.max_late_s, late)
                 n += 1
+                self._n = n
+                self._k = k + 1  # a cycle that raises is not run again at the same deadline
                 cycle = Cycle(n, k, t_sched - t0, period, skipped)
                 for bus in self.buses:
                     bus.begin_cycle(n, self.begin_timeout_s)
@@ -225,6 +237,7 @@ class CyclicEngine:
                 else:
                     st.consecutive_overruns = 0
                 k += 1
+                self._k = k
                 if not more:
                     break
         finally:

@@ -52,7 +52,17 @@ from hobsync.controller.config.model import AxisConfig, BusConfig, Machine
 from hobsync.controller.errors import ControllerError, DriveError
 from hobsync.controller.kinematics.egb import AxisScale, Unwrapper, wrap_int32
 from hobsync.drivers import registry
-from hobsync.drivers.base import Actuals, Bus, Drive, DriveSpec, EmbeddedSimulator, Mode, Setpoint, SimAxis
+from hobsync.drivers.base import (
+    Actuals,
+    Bus,
+    Drive,
+    DriveSpec,
+    EmbeddedSimulator,
+    Lifecycle,
+    Mode,
+    Setpoint,
+    SimAxis,
+)
 
 _RUN_IDS = itertools.count(1)
 #: controller-side position loop gain for drives streamed in velocity mode (Modbus), 1/s
@@ -97,7 +107,12 @@ class Axis:
     actuals: Actuals | None = None
     mode: Mode = Mode.CSP
     error: DriveError | None = None  #: the first error this axis raised
+    #: the actuals of this cycle are an estimate (the drive's data did not arrive)
+    estimated: bool = False
+    #: the stop deceleration last written to the drive (its own ramp), counts/s^2
+    stop_decel_counts_per_s2: int | None = None
     _prev_fresh: tuple[int, int] | None = None  #: (unwrapped counts, cycle) of the last fresh actuals
+    _fresh_vel: float = 0.0  #: the velocity at the last fresh actuals, counts/s
 
     @property
     def rotary(self) -> bool:
@@ -145,6 +160,30 @@ class Axis:
             self._prev_fresh = (unwrapped, actuals.cycle)
         elif period_s is None:
             self.act_vel_counts_per_s = float(actuals.velocity_counts_per_s)
+        elif prev is not None:
+            self._dead_reckoning(prev, (actuals.cycle - prev[1]) * period_s)
+        self.estimated = actuals.age_cycles > 0 and prev is not None and self.mode is not Mode.HOMING
+        if not self.estimated:
+            self._fresh_vel = self.act_vel_counts_per_s
+
+    def _dead_reckoning(self, fresh: tuple[int, int], age_s: float) -> None:
+        """Actuals that did not arrive (a lost TPDO, a node that stopped talking): the
+        coupling and the stop must not follow a frozen position.  A drive we still command
+        follows our CSP targets (one period late): it is where we sent it.  A drive that
+        stops on its own (fault reaction, it left NMT OPERATIONAL) ramps down from the state
+        of its last answer (it stopped answering when it began to stop) at its own stop
+        deceleration (the last one written, see :mod:`hobsync.controller.runtime.command`)."""
+        if self.drive.state is Lifecycle.ACTIVE:
+            self.act_counts = self.cmd_counts
+            self.act_vel_counts_per_s = self.cmd_vel_counts_per_s
+            return
+        v0 = self._fresh_vel
+        own = self.config.max_accel_units_per_s2 * abs(self.per_unit)
+        decel = float(self.stop_decel_counts_per_s2 or own)
+        t = min(age_s, abs(v0) / decel)
+        sign = 1.0 if v0 > 0 else -1.0
+        self.act_counts = round(fresh[0] + self.zero_counts + v0 * t - sign * decel * t * t / 2)
+        self.act_vel_counts_per_s = v0 - sign * decel * t
 
     def reference(self) -> None:
         """Make the present position read :attr:`home` (machine frame)."""
@@ -162,11 +201,18 @@ class Axis:
         self.cmd_counts = self.act_counts
         self.cmd_vel_counts_per_s = 0.0
 
-    def setpoint(self, counts: int, vel_counts_per_s: float, period_s: float) -> Setpoint:
+    def setpoint(
+        self,
+        counts: int,
+        vel_counts_per_s: float,
+        period_s: float,
+        stop_decel_counts_per_s2: int | None = None,
+    ) -> Setpoint:
         """The drive setpoint for a machine-frame command.  CSP: the position and, as
         velocity feed-forward (0x60B1), the slope of the segment from the last command;
         velocity modes: ``vel_counts_per_s`` + a controller-side P loop on the position
-        predicted one period ahead."""
+        predicted one period ahead.  ``stop_decel_counts_per_s2``: the drive's own stop
+        ramp from now on (0x6085; see :mod:`hobsync.controller.runtime.command`)."""
         prev = self.cmd_counts
         self.cmd_counts = counts
         self.cmd_vel_counts_per_s = vel_counts_per_s
@@ -174,10 +220,14 @@ class Axis:
             # the drive interpolates linearly from the last target to this one over one
             # period: the matching feed-forward is that segment's slope
             ff = round((counts - prev) / period_s) if self.drive.capabilities.velocity_feedforward else 0
-            return Setpoint(position_counts=wrap_int32(counts - self.zero_counts), velocity_counts_per_s=ff)
+            return Setpoint(
+                position_counts=wrap_int32(counts - self.zero_counts),
+                velocity_counts_per_s=ff,
+                stop_decel_counts_per_s2=stop_decel_counts_per_s2,
+            )
         predicted = self.act_counts + self.act_vel_counts_per_s * period_s
         v = vel_counts_per_s + VELOCITY_MODE_KP_PER_S * (counts - predicted)
-        return Setpoint(velocity_counts_per_s=round(v))
+        return Setpoint(velocity_counts_per_s=round(v), stop_decel_counts_per_s2=stop_decel_counts_per_s2)
 
 
 def default_home(cfg: AxisConfig) -> float:
@@ -234,6 +284,7 @@ class MachineRuntime:
         self.simulators: dict[str, EmbeddedSimulator] = {}  #: bus name -> its embedded simulator
         self.sim_nodes: dict[str, Any] = {}  #: axis letter -> simulated node (fault injection, tests)
         self._closers: list[Callable[[], None]] = []
+        self._reported: set[tuple[str, str]] = set()  #: simulator errors already raised
 
     @property
     def simulated(self) -> bool:
@@ -302,10 +353,16 @@ class MachineRuntime:
         self.check_simulators()
 
     def check_simulators(self) -> None:
+        """Raise the first error an embedded simulator met in its own code, once: the run
+        stops on it and goes on stopping."""
         for name, sim in self.simulators.items():
             try:
                 sim.check()
             except Exception as exc:
+                key = (name, repr(exc))
+                if key in self._reported:
+                    continue
+                self._reported.add(key)
                 raise ControllerError(f"embedded simulator of bus {name!r} failed in {exc}") from exc
 
     def close(self) -> None:

@@ -44,7 +44,8 @@ LIMIT_TOLERANCE_MM = 0.01  #: an actual this far beyond a soft limit is an alarm
 class Alarm:
     #: sync_retract, sync_coarse, following_error, drive_fault, drive_event, data_age, overrun,
     #: stall, limit, operator, timeout, homing (a drive's homing error), phase_sensor (an
-    #: implausible tooth-gap measurement)
+    #: implausible tooth-gap measurement), dry_run (X inside the clearance in a dry run),
+    #: internal (an exception inside the run), fault (an injected fault, ``--fault``)
     kind: str
     message: str
     axis: str | None = None

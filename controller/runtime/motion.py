@@ -124,13 +124,26 @@ class AxisMotion:
         return self._plan(t, target, 0.0, vmax, amax)
 
     def ramp_to(
-        self, t: float, velocity: float, *, amax: float | None = None, vmax: float | None = None
+        self,
+        t: float,
+        velocity: float,
+        *,
+        amax: float | None = None,
+        vmax: float | None = None,
+        jerk_per_accel_per_s: float = JERK_PER_ACCEL_PER_S,
     ) -> float:
-        """Plan a velocity ramp; returns its duration."""
-        return self._plan(t, None, velocity, vmax, amax)
+        """Plan a velocity ramp; returns its duration.  ``jerk_per_accel_per_s``: the jerk
+        limit as a multiple of the acceleration limit (large: an almost linear ramp)."""
+        return self._plan(t, None, velocity, vmax, amax, jerk_per_accel_per_s)
 
     def _plan(
-        self, t: float, target: float | None, velocity: float, vmax: float | None, amax: float | None
+        self,
+        t: float,
+        target: float | None,
+        velocity: float,
+        vmax: float | None,
+        amax: float | None,
+        jerk_per_accel_per_s: float = JERK_PER_ACCEL_PER_S,
     ) -> float:
         vm = vmax if vmax is not None else self.vmax
         am = amax if amax is not None else self.amax
@@ -149,7 +162,7 @@ class AxisMotion:
             target_velocity=velocity,
             max_velocity=vm,
             max_acceleration=am,
-            max_jerk=am * JERK_PER_ACCEL_PER_S,
+            max_jerk=am * jerk_per_accel_per_s,
         )
         self._t0 = t
         return self._move.duration_s

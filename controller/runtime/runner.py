@@ -23,8 +23,6 @@ run raises :class:`~hobsync.controller.errors.ProfileError` with every problem.
 
 from __future__ import annotations
 
-import dataclasses
-import enum
 import math
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
@@ -35,27 +33,34 @@ from typing import Any
 from hobsync.controller.config.model import Job
 from hobsync.controller.config.plan import JobPlan
 from hobsync.controller.config.rules import job_problems
-from hobsync.controller.errors import DriveError, ProfileError
+from hobsync.controller.errors import ControllerError, DriveError, ProfileError
 from hobsync.controller.kinematics.egb import AxisScale, ElectronicGearbox
 from hobsync.controller.record.format import PHASE_CODES
 from hobsync.controller.record.recorder import Recorder
 from hobsync.controller.record.summary import summarize
 from hobsync.drivers.base import Mode
 
-from .command import commands, write_setpoints
+from .command import commands, drives_quick_stop, write_setpoints
 from .context import RunContext
 from .coupling import Coupling, LeaderSource, SyncLimits
 from .engine import Cycle, CyclicEngine, EngineStats
+from .faults import FaultSchedule, ScheduledFault
+from .faults import machine_problems as fault_machine_problems
 from .machine import MachineRuntime
 from .monitors import Alarm, Monitors
 from .motion import JERK_PER_ACCEL_PER_S, AxisMotion
+from .outcome import run_meta
 from .sensors import ToothGapSensor
 from .sequence import job_sequence
-from .stop import StopMode, synchronized_stop
+from .stop import StopMode, drives_stop, synchronized_stop
 from .supervise import Supervisor
 
 STEP_ORDER = ("Z", "B", "A", "Y", "X")  #: motions stepped in this order (C comes from the coupling)
 PROGRESS_EVERY_CYCLES = 25  #: the progress callback is called this often
+#: cycles in a row with an internal error after which the run gives up (the drives then
+#: stop on their own quick-stop ramps, which keep the coupled axes together)
+MAX_FAILED_CYCLES = 50
+FLUSH_EVERY_S = 0.1  #: the record's rows reach the disk at least this often (machine time)
 #: alarms of the table's own drive after which the table cannot be trusted to follow
 TABLE_FAULTS = ("following_error", "drive_fault", "drive_event", "data_age")
 
@@ -78,6 +83,8 @@ class RunOptions:
     measured_span_mm: float | None = None
     #: measure the tooth-gap phase of a pre-cut gear before engaging (not with job.phase_deg)
     tooth_gap_sensor: ToothGapSensor | None = None
+    #: faults to inject into the embedded simulators (``--fault``, :mod:`.faults`)
+    faults: list[ScheduledFault] = field(default_factory=list)
 
 
 @dataclass
@@ -138,8 +145,11 @@ class JobRunner:
             infeed_correction_mm=self.infeed_correction_mm,
             sensor=self.opt.tooth_gap_sensor,
         )
+        problems += fault_machine_problems(self.opt.faults, job.machine)
         if problems:
             raise ProfileError(problems)
+        self.faults = FaultSchedule(self.opt.faults, job.machine)
+        self._clock: Any = None
         self.plan = JobPlan.of(job, dry_run=self.opt.dry_run, infeed_correction_mm=self.infeed_correction_mm)
         self.ctx: RunContext | None = None  #: made once the machine is open
         self.recorder: Recorder | None = None
@@ -147,6 +157,9 @@ class JobRunner:
         self.finished = False
         self._supervisor: Supervisor | None = None
         self._start_failure: str | None = None  #: why the machine did not start
+        self._cycle_failed = False  #: an internal error in the present cycle
+        self._failed_cycles = 0  #: cycles in a row with an internal error
+        self._last_error: BaseException | None = None
         self._operator_stop: str | None = None
         self._engine: CyclicEngine | None = None
         self._gen: Generator[None, None, None] | None = None
@@ -201,7 +214,8 @@ class JobRunner:
         """Open the machine, run the job on ``clock`` (SimClock or WallClock), close
         everything and finish the record, also on errors and Ctrl-C."""
         rec_path = self.opt.record_path or Path(_slug(self.job.name or Path(self.job.file).stem))
-        self.recorder = rec = Recorder(rec_path, self._meta())
+        flush_rows = max(1, round(FLUSH_EVERY_S / self.period_s))  # a killed run loses at most 0.1 s
+        self.recorder = rec = Recorder(rec_path, self._meta(), flush_rows=flush_rows)
         error: BaseException | None = None
         try:
             try:
@@ -211,8 +225,12 @@ class JobRunner:
                 self.alarms.append(Alarm("drive_fault", str(exc), exc.axis, exc.code))
                 self._start_failure = f"machine did not start: {exc}"
                 raise
+            kind_problems = self.faults.kind_problems(self.rt.simulators)
+            if kind_problems:
+                raise ProfileError(kind_problems)
             self.ctx = self._build(rec)
             self._supervisor = Supervisor(self.ctx)
+            self._clock = clock
             self._gen = job_sequence(self.ctx, self.opt.tooth_gap_sensor)
             self._engine = engine = CyclicEngine(list(self.rt.buses.values()), self.period_s, clock)
             self._start_events(rec)
@@ -226,10 +244,20 @@ class JobRunner:
                     continue
                 except DriveError as exc:
                     # a bus that failed in begin/end_cycle: the drives on it are faulted;
-                    # the loop goes on so that the other buses stop synchronized
+                    # the loop goes on (the engine resumes) so that the others stop synchronized
                     self._alarm(Alarm("drive_fault", f"bus error: {exc}", exc.axis, exc.code))
                     if self.finished:
                         break
+                    continue
+                except ControllerError as exc:
+                    if self._failed_cycles > MAX_FAILED_CYCLES or self.finished:
+                        raise
+                    self.internal_error("the cycle", exc)
+                    continue
+                except Exception as exc:  # a bus, a simulator or the engine itself: stop, never exit
+                    if self.finished:
+                        raise
+                    self.internal_error("the cycle", exc)
                     continue
                 break
         except BaseException as exc:
@@ -265,14 +293,26 @@ class JobRunner:
 
     # -- the cycle -----------------------------------------------------------------------
     def step(self, cycle: Cycle) -> bool:
-        """One control cycle; returns False when the run is over."""
+        """One control cycle; returns False when the run is over.
+
+        Each stage is guarded: an exception anywhere in the cycle (our code, a hook, a
+        protocol library) is recorded and becomes the synchronized stop, never an exit
+        while the machine runs.  When the command stage itself fails, every drive gets its
+        own quick stop (its ramp was set so that the coupled axes stop together).  After
+        :data:`MAX_FAILED_CYCLES` failed cycles in a row the run ends with the error."""
         ctx = self.ctx
-        assert ctx is not None and self._gen is not None
+        sup = self._supervisor
+        assert ctx is not None and self._gen is not None and sup is not None and self._engine is not None
         ctx.cycle = cycle
         dt = self.period_s
-        sup = self._supervisor
-        assert sup is not None and self._engine is not None
-        alarms = sup.read_drives() + sup.drive_event_alarms(cycle) + sup.monitor(cycle, self._engine.stats)
+        self._cycle_failed = False
+        alarms: list[Alarm] = self._guard(
+            "reading the drives",
+            lambda: (
+                sup.read_drives() + sup.drive_event_alarms(cycle) + sup.monitor(cycle, self._engine.stats)
+            ),
+            [],
+        )
         if self._operator_stop is not None:
             alarms.append(Alarm("operator", self._operator_stop, stop=True))
             self._operator_stop = None
@@ -281,25 +321,66 @@ class JobRunner:
             ctx.deferred_alarms = []
         for al in alarms:
             self._alarm(al)
+        if self.faults.pending:
+            self._guard(
+                "injecting a fault",
+                lambda: self.faults.inject_due(ctx, self.rt.simulators, self._clock),
+                None,
+            )
         for hook in self.opt.hooks:  # fault injection, operator actions
-            hook(self, cycle)
+            self._guard(f"hook {getattr(hook, '__name__', hook)!r}", lambda h=hook: h(self, cycle), None)
+        self._guard("the sequence", self._advance_sequence, None)
+        t = ctx.t
+        if not self._guard("the command step", lambda: self._command(t, dt), False):
+            drives_quick_stop(ctx, self.owner)
+        self._guard("the record", lambda: self._record(cycle), None)
+        ctx.t += dt
+        if self.opt.progress is not None and cycle.n % PROGRESS_EVERY_CYCLES == 0:
+            self._guard("the progress display", lambda: self.opt.progress(self.progress()), None)
+        if self.opt.max_time_s is not None and ctx.t >= self.opt.max_time_s and not ctx.stopping:
+            self.request_stop(f"time limit {self.opt.max_time_s:g} s")
+        self._failed_cycles = self._failed_cycles + 1 if self._cycle_failed else 0
+        if self._failed_cycles > MAX_FAILED_CYCLES:
+            raise ControllerError(f"{self._failed_cycles} cycles in a row failed: {self._last_error!r}")
+        return not self.finished
+
+    def _advance_sequence(self) -> None:
+        assert self._gen is not None
         try:
             next(self._gen)
         except StopIteration:
             self.finished = True
-        t = ctx.t
+
+    def _command(self, t: float, dt: float) -> bool:
+        ctx = self.ctx
+        assert ctx is not None
         for letter in STEP_ORDER:  # Z first: the cams X(Z), Y(Z) use this cycle's Z
             mo = ctx.motion.get(letter)
             if mo is not None:
                 mo.step(t, dt)
         write_setpoints(ctx, commands(ctx, t, dt), self.owner, self._alarm)
-        self._record(cycle)
-        ctx.t += dt
-        if self.opt.progress is not None and cycle.n % PROGRESS_EVERY_CYCLES == 0:
-            self.opt.progress(self.progress())
-        if self.opt.max_time_s is not None and ctx.t >= self.opt.max_time_s and not ctx.stopping:
-            self.request_stop(f"time limit {self.opt.max_time_s:g} s")
-        return not self.finished
+        return True
+
+    def _guard(self, what: str, fn: Callable[[], Any], default: Any) -> Any:
+        """``fn()``; an exception is recorded and turned into the synchronized stop."""
+        try:
+            return fn()
+        except Exception as exc:
+            self.internal_error(what, exc)
+            return default
+
+    def internal_error(self, what: str, exc: BaseException) -> None:
+        """An exception inside the run: an alarm that starts the synchronized stop (or, when
+        the stop itself failed, the drives' own quick stop)."""
+        ctx = self.ctx
+        assert ctx is not None
+        self._cycle_failed = True
+        self._last_error = exc
+        ctx.event("error", f"{what} failed: {exc!r}", alarm="internal")
+        if not ctx.stopping:
+            self._alarm(Alarm("internal", f"{what} failed: {exc!r}"))
+        elif what == "the sequence":  # the stop's own generator failed: the drives stop themselves
+            self._gen = drives_stop(ctx)
 
     def _alarm(self, al: Alarm) -> None:
         rec, ctx = self.recorder, self.ctx
@@ -379,29 +460,9 @@ class JobRunner:
 
     # -- end ----------------------------------------------------------------------------------
     def _meta(self) -> dict[str, Any]:
-        j, plan = self.job, self.plan
-        gear = _plain(j.gear)
-        gear["tip_diameter_mm"] = 2 * j.gear.tip_radius_mm
-        gear["root_diameter_mm"] = 2 * j.gear.root_radius_mm
-        job = _plain(j)
-        job.pop("gear"), job.pop("hob"), job.pop("machine")
-        sensor = self.opt.tooth_gap_sensor
-        return {
-            "gear": gear,
-            "hob": _plain(j.hob),
-            "job": job,
-            "machine": _plain(j.machine),
-            "cycle_s": self.period_s,
-            "swivel_deg": plan.swivel_deg,
-            "dry_run": self.opt.dry_run,
-            "k_b": str(plan.rel.k_b),
-            "coupling": self.opt.coupling or j.machine.coupling,
-            "infeed_correction_mm": self.infeed_correction_mm,
-            "measured_span_mm": self.opt.measured_span_mm,
-            "span_correction_mm": self.span_correction_mm,
-            "tooth_gap_sensor": type(sensor).__name__ if sensor is not None else None,
-            "realtime": self.opt.realtime,
-        }
+        return run_meta(
+            self.job, self.plan, self.opt, self.infeed_correction_mm, self.span_correction_mm, self.period_s
+        )
 
     @property
     def sync_error_um(self) -> float:
@@ -471,21 +532,6 @@ class JobRunner:
             self.infeed_correction_mm,
             tuple(ctx.homed) if ctx else (),
         )
-
-
-def _plain(obj: Any) -> Any:
-    """Dataclasses, enums and fractions as plain JSON-able values (record meta)."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, enum.Enum):
-        return obj.value
-    if isinstance(obj, dict):
-        return {k: _plain(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, Fraction):
-        return float(obj)
-    return obj
 
 
 def _slug(text: str) -> str:

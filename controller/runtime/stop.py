@@ -47,6 +47,8 @@ DISABLE_CYCLES = 10  #: cycles given to the drives to leave OPERATION ENABLED
 STANDSTILL_DEG_PER_S = 1.0  #: the hob (and the table) count as stopped below this speed
 TIMEOUT_STOP_S = 15.0  #: a synchronized stop that takes longer ends the run anyway
 TIMEOUT_HOB_STOP_S = 30.0  #: the hob's normal ramp-down at the end of a job
+#: the jerk of Z and Y when they ramp down with drives that stop on their own (linear ramps)
+LINEAR_RAMP_JERK_PER_ACCEL_PER_S = 1000.0
 
 
 class StopMode(enum.Enum):
@@ -65,6 +67,7 @@ class StopContext(Protocol):
     stop_mode: StopMode
     limits_armed: bool
     x_retracted: bool
+    drives_stop: bool  #: every drive gets its own quick stop instead of setpoints
 
     def event(self, kind: str, message: str, **fields: Any) -> None: ...
 
@@ -87,12 +90,24 @@ def synchronized_stop(r: StopContext) -> Generator[None, None, None]:
     ax, mo, plan = r.axes, r.motion, r.plan
     coupled = r.coupling.state is not CouplingState.DISENGAGED
     r.coupling.locked = coupled
+    # hob and table both stopping on their own drive ramps (set to one common stopping time):
+    # no axis can follow the other through the law, so Z and Y keep their share by ramping
+    # down in that same time, almost linearly like the drives
+    on_their_own = coupled and not _healthy(r, "B") and not _healthy(r, "C")
     for letter in ("Z", "Y", "A"):
         if letter in mo:
-            if _healthy(r, letter):
-                mo[letter].ramp_to(r.t, 0.0)
-            else:
+            if not _healthy(r, letter):
                 mo[letter].hold()
+            elif on_their_own and letter in ("Z", "Y") and abs(mo[letter].v) > 0:
+                amax = max(abs(mo[letter].v) / plan.stop_time_s, 1e-9)
+                mo[letter].ramp_to(r.t, 0.0, amax=amax, jerk_per_accel_per_s=LINEAR_RAMP_JERK_PER_ACCEL_PER_S)
+            else:
+                mo[letter].ramp_to(r.t, 0.0)
+    if on_their_own:
+        r.event(
+            "stop",
+            f"hob and table stop on their own ramps ({plan.stop_time_s:.3f} s); Z and Y follow in time",
+        )
     x_target = max(mo["X"].p, plan.x_clear)
     if _healthy(r, "X"):
         mo["X"].move_to(r.t, x_target)
@@ -134,7 +149,7 @@ def synchronized_stop(r: StopContext) -> Generator[None, None, None]:
             r.event("stop", f"synchronized stop not finished after {TIMEOUT_STOP_S:g} s; ending the run")
             break
         yield
-    r.x_retracted = r.limits_armed and ax["X"].act >= plan.x_clear - X_REACHED_TOL_MM
+    r.x_retracted = x_at_clearance(r)
     if not r.limits_armed:
         msg = "axes stopped before referencing was done: X's machine position is not known"
     else:
@@ -156,20 +171,31 @@ def hob_and_table_stop(r: StopContext, reason: str) -> Generator[None, None, Non
         TIMEOUT_HOB_STOP_S,
         "hob stop",
     )
-    r.x_retracted = r.axes["X"].act >= plan.x_clear - X_REACHED_TOL_MM
+    r.x_retracted = x_at_clearance(r)
     r.event("end", reason)
     yield from release_and_disable(r)
 
 
+def x_at_clearance(r: StopContext) -> bool:
+    """X is known (referenced) to be at or beyond its clearance position."""
+    return r.limits_armed and r.axes["X"].act >= r.plan.x_clear - X_REACHED_TOL_MM
+
+
 def release_and_disable(r: StopContext) -> Generator[None, None, None]:
-    """Unlock and disengage the coupling (everything stands still now), hold, disable."""
+    """Unlock and disengage the coupling (everything stands still now), hold, disable.
+    The coupling is released only with X at clearance: when X could not retract (its
+    drive is gone) the table stays coupled to the end of the run."""
     r.set_phase("disengage")
     c, cm = r.axes["C"], r.motion["C"]
     if r.coupling.state is not CouplingState.DISENGAGED:
-        r.coupling.locked = False
-        r.coupling.disengage()
-        cm.reset(c.to_units(c.cmd_counts))
-        r.event("disengaged", "table released")
+        if x_at_clearance(r):
+            r.coupling.locked = False
+            r.coupling.disengage()
+            cm.reset(c.to_units(c.cmd_counts))
+            r.event("disengaged", "table released")
+        else:
+            r.coupling.locked = True
+            r.event("stop", "coupling kept: X is not at clearance, the hob may be in the part", axis="X")
     for letter, m in r.motion.items():
         if letter != "C":
             m.reset(m.p)
@@ -180,4 +206,19 @@ def release_and_disable(r: StopContext) -> Generator[None, None, None]:
             a.drive.deactivate()
     for _ in range(DISABLE_CYCLES):
         yield
+    r.set_phase("done")
+
+
+def drives_stop(r: StopContext) -> Generator[None, None, None]:
+    """The last resort, when the synchronized stop itself failed: every drive stops on its
+    own quick-stop ramp (set every cycle so that the coupled axes stop together, see
+    :mod:`hobsync.controller.runtime.command`); the coupling is kept.  Ends when every axis
+    stands still, or after :data:`TIMEOUT_STOP_S`."""
+    r.drives_stop = True
+    r.set_phase("stop")
+    t_end = r.t + TIMEOUT_STOP_S
+    while any(abs(a.act_vel) >= STANDSTILL_DEG_PER_S for a in r.axes.values()) and r.t < t_end:
+        yield
+    r.x_retracted = x_at_clearance(r)
+    r.event("stop", "the drives stopped on their own quick-stop ramps; coupling kept")
     r.set_phase("done")

@@ -24,6 +24,9 @@ from .engine import Cycle, EngineStats
 from .monitors import LINEAR_FOLLOWING_LIMIT_MM, Alarm
 
 MAX_ERRORS_PER_READ = 8  #: stored errors one read() may raise in a cycle before giving up
+#: drive events that stop the machine (a bus event only when it carries an error)
+ALARM_EVENTS = (EventKind.FAULT, EventKind.HEARTBEAT_LOST, EventKind.STALE_DATA, EventKind.PROTOCOL)
+DRY_RUN_TOL_MM = 0.01  #: a dry run's X may come this close to the clearance position
 
 
 class Supervisor:
@@ -36,6 +39,7 @@ class Supervisor:
         self.sync_cut_um: list[float] = []  #: steady cutting (axial pass, in sync)
         self.sync_all_um: list[float] = []  #: every coupled cycle
         self._pending_events: list[DriveEvent] = []
+        self._dry_run_alarmed = False
         for a in ctx.axes.values():
             a.drive.add_listener(self._on_drive_event)
 
@@ -68,9 +72,7 @@ class Supervisor:
         del self._pending_events[: len(events)]
         for ev in events:
             self.ctx.recorder.event(cycle.t_s, cycle.n, ev.kind.value, ev.message, axis=ev.axis, code=ev.code)
-            if ev.kind in (EventKind.FAULT, EventKind.HEARTBEAT_LOST, EventKind.STALE_DATA) or (
-                ev.kind is EventKind.BUS and ev.error is not None
-            ):
+            if ev.kind in ALARM_EVENTS or (ev.kind is EventKind.BUS and ev.error is not None):
                 alarms.append(Alarm("drive_event", ev.message, ev.axis, ev.code))
         return alarms
 
@@ -81,6 +83,7 @@ class Supervisor:
         if cycle.skipped:
             ctx.recorder.event(cycle.t_s, cycle.n, "skip", f"{cycle.skipped} late periods skipped")
         alarms += self._check_following_and_limits()
+        alarms += self._check_dry_run()
         if ctx.coupling.state is CouplingState.DISENGAGED:
             self.sync_error_um = 0.0
             return alarms
@@ -96,6 +99,27 @@ class Supervisor:
         if cutting and ctx.monitors.in_sync:
             self.sync_cut_um.append(self.sync_error_um)
         return alarms
+
+    def _check_dry_run(self) -> list[Alarm]:
+        """A dry run never brings X inside the clearance position (``X_touch + clearance``):
+        by construction of its plan, and checked here every cycle as an invariant."""
+        ctx = self.ctx
+        if not ctx.plan.dry_run or not ctx.limits_armed or self._dry_run_alarmed:
+            return []
+        x = ctx.axes["X"]
+        safe = ctx.plan.x_touch + ctx.job.clearance_mm - DRY_RUN_TOL_MM
+        worst = min(x.act, x.to_units(x.cmd_counts))
+        if worst >= safe:
+            return []
+        self._dry_run_alarmed = True
+        return [
+            Alarm(
+                "dry_run",
+                f"dry run: X at {worst:.3f} mm is inside the clearance position "
+                f"{safe + DRY_RUN_TOL_MM:.3f} mm",
+                "X",
+            )
+        ]
 
     def _check_following_and_limits(self) -> list[Alarm]:
         ctx = self.ctx
@@ -116,6 +140,8 @@ class Supervisor:
                 continue
             if ctx.stopping and a.letter in ("B", "C"):
                 continue  # the stop's own sync error supervision applies
+            if a.estimated:
+                continue  # no fresh actuals: the data-age monitor applies, not a following error
             err = a.to_units(prev - a.act_counts)
             if a.letter == "C":
                 out += mon.following("C", err * mon.um_per_table_deg(), half_coarse, "µm at the pitch circle")

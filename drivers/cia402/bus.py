@@ -32,9 +32,16 @@ receive thread would use, and never waits.  Every frame still crosses the python
 changes.  Heartbeat production and supervision then run on the engine's clock
 (``now_s``), not on the wall clock.  Blocking SDO (so
 :meth:`~hobsync.drivers.cia402.drive.Cia402Drive.configure`) needs the receive thread:
-:meth:`Cia402Bus.leave_lockstep` first.  Frames a bus receives with a COB-ID that it
-produces itself are its own echo (``udp_multicast`` echoes) and are dropped before canopen
-sees them: in CANopen every COB-ID has exactly one producer.
+:meth:`Cia402Bus.leave_lockstep` first.
+
+**Screen** (:mod:`hobsync.drivers.cia402.screen`): every received frame is screened before
+canopen sees it.  On a COB-ID the bus produces itself it is either our own echo
+(``udp_multicast`` echoes; matched against the payloads sent in the last 50 ms) and
+dropped, or a foreign frame (a second master's SYNC, someone's NMT command, a frame on an
+RPDO / SDO-request / heartbeat COB-ID of ours): dropped, and one PROTOCOL event per kind
+and cycle on every drive of the bus.  A malformed frame of a drive (EMCY, heartbeat, SDO
+answer, TPDO of the wrong length) is dropped and a PROTOCOL event of that drive.  Nothing
+here raises in the receive thread.
 
 Bus errors: python-can error frames (bus-off -> BusError for every drive; error passive ->
 BUS event), receive errors and send errors -> BusError.
@@ -57,6 +64,7 @@ from hobsync.drivers.base import Bus, Drive, LockstepPeer
 from . import objects as o
 from .busspec import parse_bus_spec
 from .profile import Cia402Profile
+from .screen import ECHOING_INTERFACES, EchoLog, FrameScreen
 from .transport import (
     NOTIFIER_POLL_S,
     CobIdFilterListener,
@@ -85,9 +93,25 @@ class BusDrive(Protocol):
     def enter_fault(self, err: DriveError, cycle: int | None = None) -> None: ...
     def fresh_locked(self) -> bool: ...
     def on_bus_event(self, text: str, fatal: bool, cause: BaseException | None, cycle: int) -> None: ...
+    def on_protocol(self, text: str, cycle: int) -> None: ...
+    def note_protocol_locked(self, key: str, text: str) -> None: ...
+    def note_nmt_locked(self, text: str) -> None: ...
     def cycle_update(self, cycle: int) -> None: ...
     def transmit_rpdos(self) -> None: ...
     def restart_heartbeat_clock(self, now: float) -> None: ...
+
+
+class _MasterNetwork(canopen.Network):
+    """canopen ``Network`` that notes every frame it sends in the bus's :class:`EchoLog`
+    (RPDOs, SYNC, NMT, SDO requests and the heartbeat all go through ``send_message``)."""
+
+    def __init__(self, echo: EchoLog):
+        super().__init__()
+        self.echo = echo
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        self.echo.sent(can_id, bytes(data))
+        super().send_message(can_id, data, remote)
 
 
 class Cia402Bus(Bus):
@@ -110,16 +134,17 @@ class Cia402Bus(Bus):
                 f"bus {spec!r}: bitrate must be a positive integer (bit/s), is {self.bitrate!r}"
             )
         self.master_node_id: int = master
-        self.network = canopen.Network()
+        self.cond = threading.Condition()  #: guards receive-thread state of all drives
+        echo = EchoLog(echoes=self.interface in ECHOING_INTERFACES)
+        self.screen = FrameScreen(self.cond, echo, master)
+        self.network = _MasterNetwork(echo)
         self.network.NOTIFIER_CYCLE = NOTIFIER_POLL_S  # receive-thread poll: bounds the time close() takes
         self.listener = CobIdFilterListener(
-            self.network, self._is_own, self._on_exception, self._on_error_frame
+            self.network, self.screen, self._on_exception, self._on_error_frame
         )
         self.network.listeners = [self.listener]
         self.is_open = False
         self.sync_seq = 0  #: SYNCs sent so far
-        self.cond = threading.Condition()  #: guards receive-thread state of all drives
-        self._own: set[int] = {o.COB_NMT, o.COB_SYNC, o.COB_HEARTBEAT + master}
         self._bus_events: list[tuple[str, bool, BaseException | None]] = []
         self._last_heartbeat_s = -math.inf
         self._cia_drives: list[BusDrive] = []
@@ -211,9 +236,6 @@ class Cia402Bus(Bus):
         drain(self.network, self.listener)
 
     # -- receive-thread side -----------------------------------------------------------
-    def _is_own(self, cob_id: int) -> bool:
-        return cob_id in self._own
-
     def _drive_for(self, cob_id: int | None) -> BusDrive | None:
         if cob_id is None:
             return None
@@ -250,6 +272,7 @@ class Cia402Bus(Bus):
             self.pump()
             with self.cond:
                 events, self._bus_events = self._bus_events, []
+                protocol = self.screen.take_pending()
         else:
             timeout = timeout_s if timeout_s > 0 else TIMEOUT_BEGIN_CYCLE_DEFAULT_S
             deadline = time.monotonic() + timeout
@@ -260,9 +283,13 @@ class Cia402Bus(Bus):
                         break
                     self.cond.wait(remaining)
                 events, self._bus_events = self._bus_events, []
+                protocol = self.screen.take_pending()
         for text, fatal, cause in events:
             for d in self._cia_drives:
                 d.on_bus_event(text, fatal, cause, cycle)
+        for text in protocol:
+            for d in self._cia_drives:
+                d.on_protocol(text, cycle)
         for d in self._cia_drives:
             d.cycle_update(cycle)
 
@@ -320,7 +347,5 @@ class Cia402Bus(Bus):
         assert isinstance(drive, Drive)
         self.drives[drive.axis] = drive
         self._cia_drives.append(drive)
-        self._own.add(o.COB_SDO_RX + drive.node_id)  # SDO requests
-        for p in drive.profile.rpdos:
-            self._own.add(o.rpdo_cob_id(p.number, drive.node_id))
+        self.screen.register(drive)
         self.network.add_node(drive.node)

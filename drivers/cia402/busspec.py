@@ -34,8 +34,14 @@ def parse_bus_spec(spec: str) -> tuple[str, str]:
     return parts
 
 
+#: spec prefixes of the Modbus driver: named in the problem when given to this one
+MODBUS_KINDS = ("tcp", "rtu")
+
+
 def bus_spec_problem(spec: str) -> str | None:
     """Why ``spec`` is not a python-can bus spec with an installed interface, or None."""
+    if isinstance(spec, str) and not spec.strip():
+        return f"is empty: it {SPEC_RULE}, got {spec!r}"
     parts = split_bus_spec(spec) if isinstance(spec, str) else None
     if parts is None:
         return f"{SPEC_RULE}, got {spec!r}"
@@ -43,7 +49,12 @@ def bus_spec_problem(spec: str) -> str | None:
 
     if parts[0] not in BACKENDS:
         known = ", ".join(sorted(BACKENDS))
-        return f"python-can has no interface {parts[0]!r} (known: {known}), got {spec!r}"
+        hint = (
+            ' (a Modbus spec: the cia402 driver needs a CAN bus; use driver = "modbus" for it)'
+            if parts[0] in MODBUS_KINDS
+            else ""
+        )
+        return f"python-can has no interface {parts[0]!r}{hint} (known: {known}), got {spec!r}"
     return None
 
 

@@ -11,7 +11,15 @@ heartbeat in OPERATIONAL is awaited (a node that never sends one is reported as 
 Afterwards everything is non-blocking: the CiA 402 state machine
 (:mod:`hobsync.drivers.cia402.sm`) picks one controlword per cycle from the statusword.
 
-PDO rates follow the drive profile:
+**Drive-side stop ramp** (0x6085): when the profile maps ``quick_stop_deceleration`` in an
+RPDO, ``Capabilities.stop_ramp`` is True and the latest
+``Setpoint.stop_decel_counts_per_s2`` (clamped to UINT32; None keeps the last) goes out in
+it, so the drive's own quick stop and fault reaction ramp at it.  Until the first setpoint
+carries one the RPDO repeats the drive's own 0x6085 (read at configure).  When it is not
+mapped, the drive option ``quick_stop_deceleration_counts_per_s2`` (if set) is written by
+SDO at configure: a static ramp.
+
+PDO rates follow the drive profile (:mod:`hobsync.drivers.cia402.tx`):
 
 * an RPDO with ``send = "cycle"`` goes out every cycle; one with ``send = "on_change"``
   in the cycle its encoded content differs from the last frame sent, and otherwise again
@@ -30,10 +38,17 @@ reports them.  ``Actuals.position_counts`` is the raw INT32 0x6064: it wraps fro
 Monitoring (:mod:`hobsync.drivers.cia402.monitor`), all surfaced as events and typed errors,
 never swallowed:
 
-* EMCY -> :func:`hobsync.drivers.cia402.emcy.describe`; fault codes fault the axis (DriveFault);
+* EMCY -> :func:`hobsync.drivers.cia402.emcy.classify`; fault codes fault the axis
+  (DriveFault); a malformed EMCY, heartbeat, SDO answer or TPDO (dropped by the bus's
+  screen, :mod:`hobsync.drivers.cia402.screen`) and a foreign frame on one of the bus's
+  COB-IDs are PROTOCOL events (an alarm, not a fault: the drive can still be commanded);
 * master-side heartbeat consumer (canopen has none): silence longer than
   ``master_consumer_ms`` -> HEARTBEAT_LOST + DriveTimeout; a boot-up or an NMT state other
-  than OPERATIONAL -> DriveFault;
+  than OPERATIONAL -> DriveFault.  A node that **rebooted** (boot-up message) has lost its
+  PDO mapping and options: the driver sends it no RPDO any more, :meth:`reset_fault`
+  refuses it (as it does a node that is not OPERATIONAL), and only a new
+  :meth:`Cia402Drive.configure` (allowed in FAULT for such a node; it stays in FAULT) and
+  then ``reset_fault()`` bring it back;
 * TPDO age: ``Actuals.age_cycles``; beyond ``tpdo_stale_cycles`` -> STALE_DATA +
   DriveTimeout.  A TPDO with transmission type N is aged in units of its own period: stale
   when older than ``tpdo_stale_cycles`` x N cycles;
@@ -50,7 +65,6 @@ from typing import Any
 
 import can
 import canopen
-from canopen.pdo.base import PdoMap
 
 from hobsync.controller.errors import BusError, DriveConfigError, DriveError, DriveFault, DriveTimeout
 from hobsync.drivers.base import (
@@ -71,10 +85,10 @@ from .bus import Cia402Bus
 from .busspec import node_id_problem
 from .emcy import describe
 from .monitor import Monitors
-from .profile import Cia402Profile, PdoSpec, load_drive_profile, mapped_modes, unsupported_reason
+from .profile import Cia402Profile, load_drive_profile, mapped_modes, unsupported_reason
 from .rx import Receiver, Snapshot
 from .setup import NodeSetup, check_cycle, load_eds, setup_writes
-from .transport import PdoCodec
+from .tx import RpdoSender
 
 TIMEOUT_FAULT_RESET_CYCLES = 20  #: cycles a fault reset may take before it counts as refused
 
@@ -91,6 +105,7 @@ OVERRIDABLE = (
     "quick_stop_option",
     "fault_reaction_option",
     "following_error_window_counts",
+    "quick_stop_deceleration_counts_per_s2",
 )
 
 
@@ -117,13 +132,15 @@ class Cia402Drive(Drive):
             min_cycle_s=self.profile.min_cycle_s,
             velocity_feedforward=o.VELOCITY_OFFSET in self.profile.mapped("rpdo"),
             position_bits=self.profile.position_bits,
+            stop_ramp=o.QUICK_STOP_DECELERATION in self.profile.mapped("rpdo"),
         )
         self._mode_display_mapped = o.MODES_OF_OPERATION_DISPLAY in self.profile.mapped("tpdo")
         self._mode_shown: int | None = None  #: 0x6061 as of the last begin_cycle
         self._rx = Receiver(bus, self.node_id)  #: receive-thread state (guarded by bus.cond)
         # cycle-thread state
-        self._rpdos: list[tuple[PdoSpec, PdoMap, PdoCodec]] = []
-        self._rpdo_sent: dict[int, tuple[bytes, int]] = {}  #: on_change RPDO -> (payload, sync_seq sent)
+        self._tx = RpdoSender()
+        #: 0x6085 sent in the RPDO, counts/s^2 (the drive's own until a setpoint sets it)
+        self._stop_decel = 0
         self._callbacks_added = False
         self._cia_state = sm.State.UNKNOWN
         self._wanted = sm.State.READY_TO_SWITCH_ON
@@ -179,6 +196,25 @@ class Cia402Drive(Drive):
             )
         super().activate(mode)
 
+    def configure(self) -> None:
+        """As :meth:`Drive.configure`; also allowed in FAULT for a node that rebooted or left
+        NMT OPERATIONAL since its last configuration (:meth:`reset_fault` refuses those):
+        the node is set up again and stays in FAULT until ``reset_fault()``."""
+        if self.state is Lifecycle.FAULT and self._monitors.not_resettable() is not None:
+            self.configured = False
+            self._on_configure()
+            return
+        super().configure()
+
+    def reset_fault(self) -> None:
+        """As :meth:`Drive.reset_fault`; refused with a :class:`DriveError` for a node that
+        rebooted since ``configure()`` or is not NMT OPERATIONAL (its configuration or its
+        PDOs are gone: ``configure()`` it again first)."""
+        why = self._monitors.not_resettable() if self.state is Lifecycle.FAULT else None
+        if why is not None:
+            raise DriveError(f"fault reset refused: {why}", axis=self.axis)
+        super().reset_fault()
+
     def read(self) -> Actuals:
         self.raise_pending()
         if self._actuals is None:
@@ -195,6 +231,8 @@ class Cia402Drive(Drive):
             if v is not None and not o.INT32_MIN <= v <= o.INT32_MAX:
                 raise DriveError(f"setpoint {name} {v} does not fit INT32", axis=self.axis)
         self._sp = setpoint
+        if setpoint.stop_decel_counts_per_s2 is not None:
+            self._stop_decel = min(max(int(setpoint.stop_decel_counts_per_s2), 0), o.UINT32_MAX)
         if setpoint.quick_stop:
             self._quick_stop = True
 
@@ -222,10 +260,9 @@ class Cia402Drive(Drive):
         for idx, sub, v, what in setup_writes(p, self._cycle_us, self._interp, first_mode):
             sdo.write_verify(idx, sub, v, what)
         sdo.check_supported_modes(p)
+        self._stop_decel = sdo.setup_stop_decel(p)
         sdo.map_pdos(p)
-        rpdo_maps = [self.node.rpdo.map[spec.number] for spec in p.rpdos]
-        self._rpdos = [(spec, m, PdoCodec(m)) for spec, m in zip(p.rpdos, rpdo_maps, strict=True)]
-        self._rpdo_sent = {}
+        self._tx.set_maps(p.rpdos, [self.node.rpdo.map[spec.number] for spec in p.rpdos])
         self._rx.set_tpdos(p, [self.node.tpdo.map[spec.number] for spec in p.tpdos])
         consumer = (self.bus.master_node_id << 16) | p.drive_consumer_ms
         sdo.write_verify(o.CONSUMER_HEARTBEAT, 1, consumer, "consumer heartbeat time (master id << 16 | ms)")
@@ -240,6 +277,7 @@ class Cia402Drive(Drive):
         self.node.nmt.state = "OPERATIONAL"
         self._rx.start()
         self._rx.await_operational(p.boot_timeout_s, p.drive_producer_ms, self.axis)
+        self._monitors.configured()
         self.configured = True
 
     def _on_activate(self, mode: Mode) -> None:
@@ -292,25 +330,14 @@ class Cia402Drive(Drive):
         self.bus.network.subscribe(o.COB_HEARTBEAT + self.node_id, self._guard(self._rx.on_heartbeat))
 
     def _guard(self, fn: Callable[..., None]) -> Callable[..., None]:
-        """``fn`` for a receive callback: an exception is stored and re-raised from read()."""
-
-        def wrapped(*args: Any) -> None:
-            try:
-                fn(*args)
-            except Exception as exc:  # stored and re-raised from read(), not swallowed
-                err = DriveError(f"receive callback {fn.__name__} failed: {exc!r}", axis=self.axis)
-                err.__cause__ = exc
-                self.store_error(err)
-
-        wrapped.__name__ = f"guarded_{fn.__name__}"
-        return wrapped
+        return guarded(fn, self.store_error, self.axis)
 
     # -- called by the bus ----------------------------------------------------------------
     def fresh_locked(self) -> bool:
         """(bus.cond held) True when nothing is awaited from this drive for the last SYNC."""
         if not self.configured:
             return True
-        gone = self.state in (Lifecycle.FAULT, Lifecycle.FINALIZED) and self._monitors.hb_lost
+        gone = self.state in (Lifecycle.FAULT, Lifecycle.FINALIZED) and self._monitors.comm_lost
         return self._rx.fresh_locked(gone)
 
     def now_s(self) -> float:
@@ -332,6 +359,22 @@ class Cia402Drive(Drive):
             self.enter_fault(err, cycle)
         else:
             self.emit(DriveEvent(EventKind.BUS, self.axis, text, None, cycle))
+
+    def on_protocol(self, text: str, cycle: int) -> None:
+        """A protocol problem of the bus (a foreign frame on one of its COB-IDs): a
+        PROTOCOL event, never a fault."""
+        if self.configured:
+            self.emit(
+                DriveEvent(EventKind.PROTOCOL, self.axis, text, None, cycle, DriveError(text, axis=self.axis))
+            )
+
+    def note_protocol_locked(self, key: str, text: str) -> None:
+        """(bus.cond held, receive thread) A malformed frame of this drive, for the next cycle."""
+        self._rx.note_protocol_locked(key, text)
+
+    def note_nmt_locked(self, text: str) -> None:
+        """(bus.cond held, receive thread) A foreign NMT command addressed to this node."""
+        self._rx.note_nmt_locked(text)
 
     def cycle_update(self, cycle: int) -> None:
         """One cycle's monitors, state machine and actuals, from what arrived."""
@@ -457,10 +500,10 @@ class Cia402Drive(Drive):
         return cw
 
     def transmit_rpdos(self) -> None:
-        """Encode and send this drive's RPDOs (called by the bus before its SYNC).
-        ``send = "on_change"`` RPDOs only when their bytes differ from the last frame sent
-        or ``refresh_cycles`` cycles have passed since it."""
-        if not self.configured or self.state is Lifecycle.FINALIZED:
+        """Encode and send this drive's RPDOs (called by the bus before its SYNC; rates:
+        :mod:`hobsync.drivers.cia402.tx`).  Nothing goes to a node that rebooted since
+        configure(): its mapping is no longer ours."""
+        if not self.configured or self.state is Lifecycle.FINALIZED or self._monitors.rebooted:
             return
         mode = self._mode
         sp = self._sp
@@ -476,17 +519,25 @@ class Cia402Drive(Drive):
             o.TARGET_POSITION: self._target_counts,
             o.VELOCITY_OFFSET: velocity if active and mode is Mode.CSP else 0,
             o.TARGET_VELOCITY: velocity if active and mode in (Mode.CSV, Mode.PROFILE_VELOCITY) else 0,
+            o.QUICK_STOP_DECELERATION: self._stop_decel,
         }
-        seq = self.bus.sync_seq
-        for spec, m, codec in self._rpdos:
-            codec.encode(values)
-            if spec.on_change:
-                payload = bytes(m.data)
-                last = self._rpdo_sent.get(spec.number)
-                if last is not None and last[0] == payload and seq - last[1] < spec.refresh_cycles:
-                    continue
-                self._rpdo_sent[spec.number] = (payload, seq)
-            m.transmit()
+        self._tx.transmit(values, self.bus.sync_seq)
+
+
+def guarded(fn: Callable[..., None], store: Callable[[DriveError], None], axis: str) -> Callable[..., None]:
+    """``fn`` for a receive callback: an exception is given to ``store`` (and so re-raised
+    from read()), never lost in the receive thread."""
+
+    def wrapped(*args: Any) -> None:
+        try:
+            fn(*args)
+        except Exception as exc:  # stored and re-raised from read(), not swallowed
+            err = DriveError(f"receive callback {fn.__name__} failed: {exc!r}", axis=axis)
+            err.__cause__ = exc
+            store(err)
+
+    wrapped.__name__ = f"guarded_{fn.__name__}"
+    return wrapped
 
 
 def _apply_options(profile: Cia402Profile, spec: DriveSpec) -> Cia402Profile:

@@ -48,11 +48,15 @@ EMCY_CODES: dict[int, tuple[str, str]] = {
     0x7121: ("motor blocked", FAULT),
     0x7305: ("incremental encoder / position sensor fault", FAULT),
     0x8110: ("CAN overrun (frames lost)", WARNING),
+    o.EMCY_COMMUNICATION: ("communication error (e.g. the node left NMT OPERATIONAL)", FAULT),
     0x8120: ("CAN in error passive mode", WARNING),
     o.EMCY_HEARTBEAT: ("heartbeat or life guard error (the drive lost the master)", FAULT),
     o.EMCY_BUS_OFF_RECOVERED: ("recovered from CAN bus-off", WARNING),
-    0x8210: ("PDO not processed: length error", FAULT),
-    0x8220: ("PDO length exceeded", FAULT),
+    # the drive discarded (0x8210, 0x8240) or cut (0x8220) one frame and goes on; its
+    # statusword says whether it faulted.  The driver reports these as PROTOCOL events.
+    o.EMCY_PDO_LENGTH: ("PDO not processed: length error", WARNING),
+    o.EMCY_PDO_LENGTH_EXCEEDED: ("PDO length exceeded", WARNING),
+    o.EMCY_SYNC_LENGTH: ("unexpected SYNC data length", WARNING),
     o.EMCY_RPDO_TIMEOUT: ("RPDO timeout (no setpoints from the master)", FAULT),
     o.EMCY_FOLLOWING_ERROR: ("following error (position deviation above 0x6065 window)", FAULT),
     0x8612: ("reference limit", FAULT),
@@ -77,6 +81,22 @@ EMCY_CLASSES: tuple[tuple[int, int, str], ...] = (
     (0xFF00, 0x9000, "external error"),
     (0xFF00, 0xF000, "additional functions"),
 )
+
+
+def classify(code: int, register: int) -> EmcyInfo:
+    """:func:`describe`, with the severity of a code that is not in :data:`EMCY_CODES` taken
+    from the EMCY's error register (0x1001, byte 2 of the frame): a fault when the drive
+    says an error is present (register non-zero), else a warning (the statusword still
+    decides whether the drive faulted)."""
+    info = describe(code)
+    if code in EMCY_CODES or register:
+        return info
+    return EmcyInfo(code, info.message, WARNING)
+
+
+def is_protocol_error(code: int) -> bool:
+    """An EMCY of the CiA 301 protocol-error class (0x82xx): the drive discarded a frame."""
+    return code & o.EMCY_CLASS_MASK == o.EMCY_CLASS_PROTOCOL
 
 
 def describe(code: int) -> EmcyInfo:

@@ -121,10 +121,30 @@ NMT_NAMES = {
     NMT_OPERATIONAL: "OPERATIONAL",
     NMT_PRE_OPERATIONAL: "PRE-OPERATIONAL",
 }
+NMT_CMD_START = 0x01  #: start remote node: to OPERATIONAL
+NMT_CMD_STOP = 0x02  #: stop remote node: to STOPPED
 NMT_CMD_ENTER_PRE_OPERATIONAL = 0x80
 NMT_CMD_RESET_NODE = 0x81
 NMT_CMD_RESET_COMMUNICATION = 0x82
 NMT_ALL_NODES = 0  #: node id 0 in an NMT command: every node
+NMT_COMMAND_NAMES = {
+    NMT_CMD_START: "start",
+    NMT_CMD_STOP: "stop",
+    NMT_CMD_ENTER_PRE_OPERATIONAL: "enter pre-operational",
+    NMT_CMD_RESET_NODE: "reset node",
+    NMT_CMD_RESET_COMMUNICATION: "reset communication",
+}
+
+# -- frame lengths (CiA 301): a frame of another length is malformed ----------------------------
+NMT_FRAME_BYTES = 2  #: command specifier, node id
+SYNC_FRAME_BYTES_MAX = 1  #: empty, or the SYNC counter
+EMCY_FRAME_BYTES = 8  #: error code u16, error register u8, 5 manufacturer bytes
+SDO_FRAME_BYTES = 8
+HEARTBEAT_FRAME_BYTES = 1  #: NMT state (bit 7: toggle)
+
+# -- object-dictionary areas reset by NMT (CiA 301: reset communication / reset node) -----------
+COMMUNICATION_AREA = (0x1000, 0x1FFF)
+APPLICATION_AREA = (0x2000, 0x9FFF)  #: manufacturer and device profile areas
 
 # -- statusword 0x6041 bits (CiA 402 table 30) --------------------------------------------------
 SW_READY_TO_SWITCH_ON = 1 << 0
@@ -157,7 +177,11 @@ CW_ENABLE_OPERATION = CW_SWITCH_ON | CW_BIT_ENABLE_OPERATION
 EMCY_NO_ERROR = 0x0000
 EMCY_OVERCURRENT = 0x2310  #: the default injected fault
 EMCY_HEARTBEAT = 0x8130  #: heartbeat or life guard error (the drive lost the master)
+EMCY_COMMUNICATION = 0x8100  #: communication, generic (the node left OPERATIONAL by NMT)
 EMCY_BUS_OFF_RECOVERED = 0x8140
+EMCY_PDO_LENGTH = 0x8210  #: PDO not processed due to length error (fewer bytes than mapped)
+EMCY_PDO_LENGTH_EXCEEDED = 0x8220  #: PDO length exceeded (more bytes than mapped; the first are used)
+EMCY_SYNC_LENGTH = 0x8240  #: unexpected SYNC data length
 EMCY_RPDO_TIMEOUT = 0x8250
 EMCY_FOLLOWING_ERROR = 0x8611
 EMCY_CLASS_MASK = 0xFF00

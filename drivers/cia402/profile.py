@@ -12,6 +12,7 @@ PDO objects are given by name (see :data:`OBJECT_NAMES`) or as ``"0xIIII:SS/BITS
 
 from __future__ import annotations
 
+import configparser
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,7 @@ OBJECT_NAMES: dict[str, tuple[int, int, int, bool]] = {
     "velocity_offset": (o.VELOCITY_OFFSET, 0, 32, True),
     "following_error_actual": (o.FOLLOWING_ERROR_ACTUAL, 0, 32, True),
     "position_demand": (o.POSITION_DEMAND, 0, 32, True),
+    "quick_stop_deceleration": (o.QUICK_STOP_DECELERATION, 0, 32, False),
 }
 #: Setpoints the drive interpolates every cycle: only in ``send = "cycle"`` RPDOs.
 CYCLIC_SETPOINTS = (o.TARGET_POSITION, o.TARGET_VELOCITY, o.VELOCITY_OFFSET)
@@ -119,6 +121,9 @@ class Cia402Profile:
     fault_reaction_option: int  #: 0x605E
     abort_connection_option: int  #: 0x6007
     following_error_window_counts: int  #: 0x6065
+    #: 0x6085 written by SDO at configure, counts/s^2; 0: leave the drive's own value (the
+    #: static fallback for a mapping without ``quick_stop_deceleration`` in an RPDO)
+    quick_stop_deceleration_counts_per_s2: int
     drive_producer_ms: int  #: 0x1017: the drive's heartbeat period
     drive_consumer_ms: int  #: 0x1016: the drive faults (0x6007) when the master is silent this long
     master_producer_ms: int  #: the master's own heartbeat period
@@ -167,6 +172,7 @@ _OPTIONS = {
     "fault_reaction_option",
     "abort_connection_option",
     "following_error_window_counts",
+    "quick_stop_deceleration_counts_per_s2",
 }
 _HEARTBEAT = {"drive_producer_ms", "drive_consumer_ms", "master_producer_ms", "master_consumer_ms"}
 _MONITOR = {"tpdo_stale_cycles", "enable_timeout_s", "boot_timeout_s"}
@@ -235,7 +241,43 @@ def _eds(c: Collector, data: dict[str, Any], file: str) -> str:
     resolved = (Path(file).parent / eds).resolve()
     if not resolved.is_file():
         c.add("eds", f"file {str(resolved)!r} does not exist")
+    else:
+        problem = eds_problem(resolved)
+        if problem is not None:
+            c.add("eds", f"{str(resolved)!r} is not an EDS: {problem}")
     return str(resolved)
+
+
+#: an EDS (CiA 306) has at least one of these sections (some real ones lack [FileInfo]),
+#: and the objects no CiA 402 drive is without
+EDS_SECTIONS = ("FileInfo", "DeviceInfo")
+EDS_OBJECTS = (o.DEVICE_TYPE, o.CONTROLWORD, o.STATUSWORD)
+
+
+def eds_problem(path: Path) -> str | None:
+    """Why the file at ``path`` is not a CiA 306 EDS of a drive, or None.  Pure: read as an
+    INI file with ``configparser`` (canopen's own parser would only fail later, at run)."""
+    parser = configparser.ConfigParser(interpolation=None, strict=False)
+    try:
+        text = path.read_bytes().decode("utf-8", errors="strict")
+    except UnicodeDecodeError:
+        try:
+            text = path.read_bytes().decode("latin-1")  # EDS files are often Latin-1
+        except UnicodeDecodeError as exc:  # pragma: no cover - latin-1 decodes every byte
+            return f"cannot be decoded ({exc})"
+    except OSError as exc:
+        return f"cannot be read ({exc})"
+    try:
+        parser.read_string(text, source=str(path))
+    except configparser.Error as exc:
+        first = str(exc).splitlines()[0]
+        return f"not an INI file of [sections] ({first})"
+    sections = {name.upper() for name in parser.sections()}  # CiA 306 names are case-insensitive
+    missing = [] if sections & {n.upper() for n in EDS_SECTIONS} else ["[FileInfo] or [DeviceInfo]"]
+    missing += [f"object [{i:04X}]" for i in EDS_OBJECTS if f"{i:04X}" not in sections]
+    if missing:
+        return "it has no " + ", no ".join(missing)
+    return None
 
 
 def _drive(c: Collector, drive: dict[str, Any]) -> tuple[set[Mode], dict[str, Any]]:
@@ -262,6 +304,9 @@ def _options(c: Collector, opts: dict[str, Any]) -> dict[str, int]:
         "abort_connection_option": _int(c, opts, "options", "abort_connection_option", 0, 3, 1),
         "following_error_window_counts": _int(
             c, opts, "options", "following_error_window_counts", 1, o.UINT32_MAX, 1 << 19
+        ),
+        "quick_stop_deceleration_counts_per_s2": _int(
+            c, opts, "options", "quick_stop_deceleration_counts_per_s2", 0, o.UINT32_MAX, 0
         ),
     }
 

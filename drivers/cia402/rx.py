@@ -46,6 +46,9 @@ class Snapshot:
     emcys: list[tuple[int, int, bytes]]  #: (code, error register, data) since the last cycle
     hb_last_s: float | None  #: time of the drive's last heartbeat (bus clock)
     hb_state: int | None  #: NMT state of the drive's last heartbeat
+    booted: bool = False  #: a boot-up message arrived since configure (sticky)
+    protocol: tuple[str, ...] = ()  #: malformed frames of this drive since the last cycle
+    nmt_note: str | None = None  #: the last foreign NMT command addressed to this node
 
 
 class Receiver:
@@ -66,6 +69,9 @@ class Receiver:
         self.hb_event = threading.Event()  #: set on every heartbeat (configure waits on it)
         self.emcy: list[tuple[int, int, bytes]] = []
         self.codecs: dict[int, PdoCodec] = {}  #: id(TPDO map) -> codec
+        self.booted = False  #: a boot-up message arrived since expect_heartbeat() (sticky)
+        self.protocol: dict[str, str] = {}  #: kind -> text of this cycle's malformed frames
+        self.nmt_note: str | None = None
 
     # -- set-up (engine thread) ------------------------------------------------------------
     def set_tpdos(self, profile: Cia402Profile, maps: list[PdoMap]) -> None:
@@ -81,6 +87,8 @@ class Receiver:
         with self.bus.cond:
             self.hb_last_s = None
             self.hb_state = None
+            self.booted = False
+            self.nmt_note = None
 
     def start(self) -> None:
         """Await TPDOs from the next SYNC on (the node just went OPERATIONAL)."""
@@ -143,11 +151,21 @@ class Receiver:
             self.emcy.append((int(entry.code), int(entry.register), bytes(entry.data)))
 
     def on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        state = data[0] & o.NMT_STATE_MASK
+        state = data[0] & o.NMT_STATE_MASK  # one byte: the bus's screen dropped other lengths
         with self.bus.cond:
             self.hb_last_s = self.bus.now_s()
             self.hb_state = state
+            if state == o.NMT_BOOT_UP:
+                self.booted = True
         self.hb_event.set()
+
+    def note_protocol_locked(self, key: str, text: str) -> None:
+        """(bus.cond held) A malformed frame of this drive (the bus's screen dropped it)."""
+        self.protocol.setdefault(key, text)
+
+    def note_nmt_locked(self, text: str) -> None:
+        """(bus.cond held) A foreign NMT command addressed to this node."""
+        self.nmt_note = text
 
     # -- freshness ------------------------------------------------------------------------------
     def fresh_locked(self, gone: bool) -> bool:
@@ -178,6 +196,15 @@ class Receiver:
                 self.last_fresh_seq = seq
             slow_ages = {n: seq - max(self.seq.get(n, -1), self.slow_base_seq) for n in self.slow}
             emcys, self.emcy = self.emcy, []
+            protocol, self.protocol = tuple(self.protocol.values()), {}
             return Snapshot(
-                dict(self.values), seq - self.last_fresh_seq, slow_ages, emcys, self.hb_last_s, self.hb_state
+                dict(self.values),
+                seq - self.last_fresh_seq,
+                slow_ages,
+                emcys,
+                self.hb_last_s,
+                self.hb_state,
+                self.booted,
+                protocol,
+                self.nmt_note,
             )

@@ -210,6 +210,18 @@ class NodeSetup:
         if back != value:
             raise DriveConfigError(f"{label}: read back {back}", axis=self.axis)
 
+    def setup_stop_decel(self, profile: Cia402Profile) -> int:
+        """0x6085 at configure: the profile's (or drive option's)
+        ``quick_stop_deceleration_counts_per_s2`` written and read back when set, else the
+        drive's own value read (0 when its EDS has no 0x6085)."""
+        value = profile.quick_stop_deceleration_counts_per_s2
+        if value:
+            self.write_verify(o.QUICK_STOP_DECELERATION, 0, value, "quick stop deceleration [counts/s^2]")
+            return value
+        if o.QUICK_STOP_DECELERATION not in self.node.object_dictionary:
+            return 0
+        return self.read(o.QUICK_STOP_DECELERATION, 0, "0x6085 quick stop deceleration")
+
     def check_supported_modes(self, profile: Cia402Profile) -> None:
         """0x6502 (when the EDS has it) must offer every mode of the profile."""
         if o.SUPPORTED_DRIVE_MODES not in self.node.object_dictionary:

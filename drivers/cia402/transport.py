@@ -1,7 +1,8 @@
 """python-can / canopen plumbing of the CiA 402 driver, which the simulator shares.
 
-Nothing here knows a drive: the receive-side listener that drops a bus's own echoes and
-keeps the exceptions canopen would log away (:class:`CobIdFilterListener`), draining a
+Nothing here knows a drive: the receive-side listener that screens every frame before
+canopen sees it (own echoes, malformed and foreign frames) and keeps the exceptions
+canopen would log away (:class:`CobIdFilterListener`), draining a
 bus on the caller's thread for lockstep (:func:`drain`, :func:`pause_notifier`,
 :func:`resume_notifier`), the per-cycle PDO codec (:class:`PdoCodec`), the cached EDS parser
 (:func:`import_od`) and SocketCAN error frames (:func:`decode_error_frame`,
@@ -115,6 +116,8 @@ class PdoCodec:
             fields.append((v.index, v, packer if whole else None, start))
         self._fields = tuple(fields)
         self._end = max((f[3] + f[2].size for f in fields if f[2] is not None), default=0)
+        #: data bytes the mapping needs (a shorter frame cannot be decoded: CiA 301 0x8210)
+        self.bytes_needed = (sum(v.length for v in m.map) + 7) // 8
         self.indices: tuple[int, ...] = tuple(f[0] for f in fields)  #: mapped object indices, in order
         self.objects: tuple[tuple[int, int], ...] = tuple((v.index, v.subindex) for v in m.map)
 
@@ -147,12 +150,20 @@ class PdoCodec:
         return out
 
 
+#: :class:`CobIdFilterListener` screen verdicts
+PASS = "pass"  #: hand the frame to canopen
+ECHO = "echo"  #: our own frame coming back: drop it, count it
+DROP = "drop"  #: drop it (the screen has reported why)
+
+
 class CobIdFilterListener(can.Listener):
     """Feeds frames to a canopen ``Network``, replacing canopen's ``MessageListener``.
 
-    * drops frames whose COB-ID ``is_own(cob_id)`` (the bus's own echoes);
+    * asks ``screen(msg)`` first: :data:`PASS` hands the frame to canopen, :data:`ECHO`
+      drops it as the bus's own echo (counted in ``echoes_dropped``), :data:`DROP` drops
+      it silently (a malformed or foreign frame the screen has already reported);
     * passes error frames to ``on_error_frame`` (python-can/SocketCAN error frames);
-    * catches every exception a subscriber callback raises and hands it to
+    * catches every exception the screen or a subscriber callback raises and hands it to
       ``on_exception(exc, cob_id)`` instead of logging it away as canopen would;
     * receive errors of the python-can bus go to ``on_exception(exc, None)``.
     """
@@ -160,12 +171,12 @@ class CobIdFilterListener(can.Listener):
     def __init__(
         self,
         network: canopen.Network,
-        is_own: Callable[[int], bool],
+        screen: Callable[[can.Message], str],
         on_exception: Callable[[BaseException, int | None], None],
         on_error_frame: Callable[[can.Message], None] | None = None,
     ):
         self.network = network
-        self.is_own = is_own
+        self.screen = screen
         self.on_exception = on_exception
         self.on_error_frame = on_error_frame
         self.echoes_dropped = 0  #: frames dropped as our own echo
@@ -177,11 +188,12 @@ class CobIdFilterListener(can.Listener):
             return
         if msg.is_remote_frame:
             return
-        if self.is_own(msg.arbitration_id):
-            self.echoes_dropped += 1
-            return
         try:
-            self.network.notify(msg.arbitration_id, msg.data, msg.timestamp)
+            verdict = self.screen(msg)
+            if verdict == ECHO:
+                self.echoes_dropped += 1
+            elif verdict == PASS:
+                self.network.notify(msg.arbitration_id, msg.data, msg.timestamp)
         except Exception as exc:  # surfaced through on_exception, not swallowed
             self.on_exception(exc, msg.arbitration_id)
 

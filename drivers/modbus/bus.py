@@ -21,8 +21,10 @@ If the I/O thread is still busy at ``end_cycle``, that cycle's requests are not 
 :meth:`ModbusBus.wait_idle` waits for the I/O thread (a simulated clock moves only after it).
 
 Errors, never swallowed: an attempt fails on silence (``access.response_timeout_s``), a
-garbled answer, or an answer that belongs to another request (on RTU a late answer can
-arrive during the next request: function code and register count are checked).  Reads are
+garbled answer (also: a write echo that names another register, value or count than the
+request: then a PROTOCOL event too), or an answer that belongs to another request (on RTU
+a late answer can arrive during the next request: function code and register count are
+checked).  Reads are
 retried up to ``access.retries`` times, a write only when its register is marked
 ``idempotent`` in the map; every retry emits a RETRY event.  When the attempts are used up:
 :class:`BusError` for a garbled answer, else :class:`DriveTimeout`.  An exception response
@@ -47,7 +49,7 @@ from hobsync.drivers.base import Bus, Drive, DriveEvent, EventKind
 
 from .busspec import parse_bus_spec
 from .regmap import RegisterMap, rtu_cycle_s
-from .transport import Request, Result, call, check_response, mismatch
+from .transport import Request, Result, call, check_response, echo_mismatch, mismatch
 
 TIMEOUT_CONNECT_S = 1.0  #: default TCP connect / serial open timeout
 BUS_OPTIONS = ("baudrate", "parity", "stopbits", "connect_timeout_s")
@@ -203,10 +205,14 @@ class ModbusBus(Bus):
                 else:
                     self._last_io = time.monotonic()
                     why_not = mismatch(response, op)
-                    if why_not is None:
+                    echo = echo_mismatch(response, op) if why_not is None else None
+                    if why_not is None and echo is None:
                         return check_response(response, drive.device_id, drive.axis, op)
-                    # on RTU a late answer to an earlier request can arrive now
-                    failure = f"answer to another request ({why_not})"
+                    if echo is not None:  # the drive answered, but not what was written
+                        failure, garbled = f"garbled answer ({echo})", True
+                        events.append(_protocol_event(drive, f"{where}: {echo}"))
+                    else:  # on RTU a late answer to an earlier request can arrive now
+                        failure = f"answer to another request ({why_not})"
                 self._last_io = time.monotonic()
                 if attempt < attempts:
                     events.append(
@@ -327,6 +333,10 @@ class ModbusBus(Bus):
         assert isinstance(drive, Drive)
         self.drives[drive.axis] = drive
         self._mb_drives.append(drive)
+
+
+def _protocol_event(drive: BusDrive, text: str) -> DriveEvent:
+    return DriveEvent(EventKind.PROTOCOL, drive.axis, text, error=BusError(text, axis=drive.axis))
 
 
 def _int_option(spec: str, options: dict[str, object], key: str, default: int) -> int:

@@ -50,7 +50,14 @@ def _parse(spec: str, options: dict[str, object]) -> BusAddress | str:
         if not device or baud <= 0:
             return "expected rtu:DEVICE[:BAUD] with BAUD > 0"
         return BusAddress("rtu", device=device, baudrate=baud)
-    return "the modbus driver knows tcp:HOST:PORT and rtu:DEVICE[:BAUD]"
+    if not spec.strip():
+        return "is empty: the modbus driver knows tcp:HOST:PORT and rtu:DEVICE[:BAUD]"
+    hint = (
+        f" ({kind!r} looks like a python-can interface: INTERFACE:CHANNEL is a CAN bus of the cia402 driver)"
+        if kind and rest and kind.isidentifier()
+        else ""
+    )
+    return f"the modbus driver knows tcp:HOST:PORT and rtu:DEVICE[:BAUD]{hint}"
 
 
 def parse_bus_spec(spec: str, options: dict[str, object] | None = None) -> BusAddress:

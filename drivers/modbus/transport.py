@@ -1,8 +1,10 @@
 """One Modbus transaction: the request, the checks of its answer, the typed errors.
 
-Pure (the pymodbus client is passed in, never imported here).  An answer is checked twice:
-:func:`mismatch` says whether it can be the answer to this request at all (on RTU a late
-answer to an earlier request can arrive during the next one); :func:`check_response` turns
+Pure (the pymodbus client is passed in, never imported here).  An answer is checked three
+times: :func:`mismatch` says whether it can be the answer to this request at all (on RTU a
+late answer to an earlier request can arrive during the next one); :func:`echo_mismatch`
+whether a write's echo names the register (FC06: address and value, FC16: address and
+count) that was written -- if not, the answer is garbled; :func:`check_response` turns
 a matching answer into registers, or an exception response into the matching
 :class:`DriveError` subclass:
 
@@ -84,6 +86,27 @@ def mismatch(response: Any, op: Request) -> str | None:
         if n != op.count:
             return f"{n} registers, expected {op.count}"
     return None
+
+
+def echo_mismatch(response: Any, op: Request) -> str | None:
+    """How the echo of a write (FC06 / FC16, not an exception response) differs from the
+    request: the address, the FC06 value or the FC16 count (None when it is the echo)."""
+    if op.fc not in (mb.FC_WRITE_SINGLE, mb.FC_WRITE_MULTIPLE) or response.isError():
+        return None
+    address = int(getattr(response, "address", -1))
+    problems = []
+    if address != op.address:
+        problems.append(f"address 0x{address:04X}, written 0x{op.address:04X}")
+    if op.fc == mb.FC_WRITE_SINGLE:
+        registers = list(getattr(response, "registers", []) or [])
+        value = registers[0] if registers else None
+        if value != op.values[0]:
+            problems.append(f"value {value}, written {op.values[0]}")
+    else:
+        count = int(getattr(response, "count", -1))
+        if count != len(op.values):
+            problems.append(f"count {count}, written {len(op.values)}")
+    return "the write echo names " + " and ".join(problems) if problems else None
 
 
 def check_response(response: Any, device_id: int, axis: str, op: Request) -> list[int]:

@@ -67,8 +67,8 @@ def test_cli_reports_and_exit_code(tmp_path: Path, capsys: pytest.CaptureFixture
 
 def test_the_shipped_machine_fits_at_2_ms_but_not_at_1_ms(capsys: pytest.CaptureFixture[str]) -> None:
     """generic-5axis-sim on the lean CSP mapping (hobsync-cia402-csp): per axis an 8-byte RPDO
-    and a 6-byte TPDO every cycle, a 3-byte on_change RPDO refreshed every 50th cycle, a
-    7-byte TPDO every 10th SYNC, heartbeats every 100 ms."""
+    and a 6-byte TPDO every cycle, a 7-byte on_change RPDO (controlword, mode, 0x6085)
+    refreshed every 50th cycle, a 7-byte TPDO every 10th SYNC, heartbeats every 100 ms."""
     machine = load_machine(builtin_dir("machines") / "generic-5axis-sim.toml")
     assert {a.drive for a in machine.axes.values()} == {
         str(builtin_dir("drives") / "hobsync-cia402-csp.toml")
@@ -76,7 +76,7 @@ def test_the_shipped_machine_fits_at_2_ms_but_not_at_1_ms(capsys: pytest.Capture
     (b2,) = bus_loads(machine)
     (b1,) = bus_loads(machine, cycle_s=0.001)
     hb_2ms = frame_bits(1) / 50  # a 1-byte heartbeat every 100 ms = every 50th 2 ms cycle
-    per_axis = frame_bits(8) + frame_bits(3) / 50 + frame_bits(6) + frame_bits(7) / 10 + hb_2ms
+    per_axis = frame_bits(8) + frame_bits(7) / 50 + frame_bits(6) + frame_bits(7) / 10 + hb_2ms
     assert b2.bits_per_cycle_worst == pytest.approx(frame_bits(0) + 5 * per_axis + hb_2ms, rel=1e-12)
     assert b2.axes == 5 and b2.fits and b2.load_worst <= MAX_LOAD
     assert not b1.fits and b1.load_worst > 1.0  # 1 ms: more bits than the bus carries

@@ -3,6 +3,8 @@ runs before any traffic, the drive-profile loaders, the bus options and the fact
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -57,6 +59,14 @@ def test_specs_of_the_protocol_are_accepted(plugin: type[DriverFactory], spec: s
         (MB, "tcp:host:99999", "PORT in 1..65535"),
         (MB, "tcp:127.0.0.1", "tcp:HOST:PORT"),
         (MB, "rtu:", "rtu:DEVICE[:BAUD]"),
+        (CIA, "", "is empty"),
+        (CIA, "   ", "is empty"),
+        (MB, "", "is empty"),
+        (CIA, "tcp:127.0.0.1:502", "a Modbus spec: the cia402 driver needs a CAN bus"),
+        (CIA, "rtu:/dev/ttyUSB0:115200", "a Modbus spec: the cia402 driver needs a CAN bus"),
+        (MB, "socketcan:can0", "INTERFACE:CHANNEL is a CAN bus of the cia402 driver"),
+        (MB, "virtual:x", "INTERFACE:CHANNEL is a CAN bus of the cia402 driver"),
+        (MB, "virtual:", "the modbus driver knows tcp:HOST:PORT"),
     ],
     ids=_id,
 )
@@ -147,3 +157,41 @@ def test_create_drive_needs_the_bus_of_its_protocol() -> None:
     with pytest.raises(DriveConfigError, match=r"node id must be 1\.\.127, is 200"):
         CIA.create_drive(DriveSpec("C", 200, PROFILE, 0.002), can_bus)
     assert not can_bus.drives and not tcp_bus.drives
+
+
+@pytest.mark.parametrize(
+    ("content", "words"),
+    [
+        (None, "not an INI file of [sections]"),  # the profile TOML itself
+        ("[FileInfo]\nFileName=x.eds\n", "it has no object [1000], no object [6040], no object [6041]"),
+        ("[1000]\nDataType=0x0007\n[6040]\n[6041]\n", "it has no [FileInfo] or [DeviceInfo]"),
+        ("\x00\xff\xfe binary \x01", "not an INI file of [sections]"),
+    ],
+    ids=["toml", "no-objects", "no-fileinfo", "binary"],
+)
+def test_an_eds_that_is_not_an_eds_is_a_problem_on_eds(
+    tmp_path: Path, content: str | None, words: str
+) -> None:
+    eds = tmp_path / "drive.eds"
+    if content is None:
+        eds = tmp_path / "other.toml"
+        eds.write_text(Path(PROFILE).read_text())
+    else:
+        eds.write_bytes(content.encode("latin-1"))
+    prof = tmp_path / "p.toml"
+    prof.write_text(Path(PROFILE).read_text().replace('eds = "hobsync-cia402.eds"', f'eds = "{eds}"'))
+    with pytest.raises(ProfileError) as info:
+        CIA.load_profile(str(prof))
+    eds_problems = [p for p in info.value.problems if p.key == "eds"]
+    assert (
+        len(eds_problems) == 1 and "is not an EDS" in eds_problems[0].rule and words in eds_problems[0].rule
+    )
+
+
+def test_the_eds_check_is_pure() -> None:
+    code = (
+        "import sys; from hobsync.drivers.cia402 import Cia402Plugin as P; "
+        f"P.load_profile({PROFILE!r}); print('canopen' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

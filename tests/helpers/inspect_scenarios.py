@@ -16,6 +16,10 @@ FAST = InspectionParams(profile_points=7, helix_points=9)
 
 HOB_RH = Hob(1, 2.0, 20.0, 50.0, 55.0, Hand.RIGHT, 80.0)
 
+#: a quick pass for the tests of the readers and the checks: 50 ms cycles of a motion that
+#: is linear in time (the envelope is exact all the same) at a coarse 2 mm/rev feed
+QUICK = sy.PassSpec(cycle_s=0.05, feed_mm_per_rev=2.0)
+
 
 def helical(hand: Hand = Hand.RIGHT, face_mm: float = 6.0) -> Gear:
     return Gear(2.0, 30, 20.0, hand, 20.0, face_mm)

@@ -153,3 +153,107 @@ class _PairHandle:
 def make_pairs() -> list[tuple[str, Callable[[], Any]]]:
     """[(id, factory)] for the contract tests; ``factory()`` is a context manager."""
     return [("cia402-virtual", _pair), ("cia402-lean-csp-virtual", _lean_pair)]
+
+
+# -- several nodes on one bus, in lockstep -------------------------------------------------------
+
+
+@dataclass
+class MultiRig:
+    """Several drives of one simulator on one bus, in lockstep on a simulated clock.
+
+    ``step()`` is one engine cycle: the clock moves one period, ``begin_cycle`` (no waiting),
+    every drive's ``read()`` (a raised DriveError is kept in ``errors`` and the last actuals
+    are used), the setpoints of the enabled drives, ``end_cycle``."""
+
+    bus: Cia402Bus
+    drives: dict[str, Cia402Drive]
+    simulator: Cia402Simulator
+    clock: Any  #: hobsync.controller.runtime.engine.SimClock
+    cycle_s: float = CYCLE_S
+    cycle_no: int = 0
+    events: list[DriveEvent] = field(default_factory=list)
+    errors: list[tuple[int, str, Exception]] = field(default_factory=list)
+    owner: object = field(default_factory=object)
+
+    def node(self, axis: str) -> SimNode:
+        return self.simulator.nodes[self.drives[axis].node_id]
+
+    def step(
+        self, setpoints: dict[str, Callable[[Actuals], Setpoint | None]] | None = None
+    ) -> dict[str, Actuals]:
+        self.cycle_no += 1
+        self.clock.advance(self.cycle_s)
+        self.bus.begin_cycle(self.cycle_no, 0.0)
+        out: dict[str, Actuals] = {}
+        for axis, drive in self.drives.items():
+            try:
+                out[axis] = drive.read()
+            except Exception as exc:  # kept for the test, which asserts on it
+                self.errors.append((self.cycle_no, axis, exc))
+                assert drive._actuals is not None
+                out[axis] = drive._actuals
+            fn = (setpoints or {}).get(axis)
+            if fn is not None and drive.is_enabled:
+                sp = fn(out[axis])
+                if sp is not None:
+                    drive.write(sp, owner=self.owner)
+        self.bus.end_cycle(self.cycle_no)
+        return out
+
+    def enable(self, mode: Any, max_cycles: int = 60) -> None:
+        for d in self.drives.values():
+            d.claim(self.owner)
+            d.activate(mode)
+        hold = {axis: _hold for axis in self.drives}
+        for _ in range(max_cycles):
+            if all(d.is_enabled for d in self.drives.values()):
+                return
+            self.step(hold)
+        raise AssertionError("not all drives enabled")
+
+    def kinds(self, kind: Any, axis: str | None = None) -> list[DriveEvent]:
+        return [e for e in self.events if e.kind is kind and (axis is None or e.axis == axis)]
+
+
+@contextmanager
+def multi_rig(
+    tag: str,
+    nodes: dict[str, tuple[int, DriveModelParams]],
+    *,
+    profile: str = LEAN_PROFILE,
+    options: dict[str, object] | None = None,
+) -> Iterator[MultiRig]:
+    """Drives ``axis -> (node id, drive-model params)`` on one fresh ``virtual`` channel,
+    configured (threaded), then switched into lockstep on a SimClock."""
+    from hobsync.controller.runtime.engine import SimClock
+
+    spec = unique_channel(tag)
+    simulator = Cia402Simulator(spec, [n for n, _ in nodes.values()], None, {n: p for n, p in nodes.values()})
+    simulator.start()
+    bus = Cia402Plugin.create_bus(spec, {})
+    assert isinstance(bus, Cia402Bus)
+    try:
+        bus.open()
+        drives: dict[str, Cia402Drive] = {}
+        for axis, (node_id, _p) in nodes.items():
+            opts = dict(options or {})
+            d = Cia402Plugin.create_drive(DriveSpec(axis, node_id, profile, CYCLE_S, opts), bus)
+            assert isinstance(d, Cia402Drive)
+            drives[axis] = d
+        clock = SimClock()
+        r = MultiRig(bus, drives, simulator, clock)
+        for d in drives.values():
+            d.add_listener(r.events.append)
+            d.configure()
+        assert bus.offer_lockstep(simulator) and bus.enter_lockstep(clock.now_s)
+        try:
+            yield r
+        finally:
+            bus.leave_lockstep()
+        for d in drives.values():
+            d.shutdown()
+    finally:
+        bus.close()
+        simulator.stop()
+    simulator.check()

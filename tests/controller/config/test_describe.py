@@ -27,7 +27,7 @@ def test_every_declared_table_is_in_its_readme(kind: str) -> None:
 
 def test_a_table_names_type_unit_default_and_rule() -> None:
     md = table_markdown("[gear]", GEAR_KEYS)
-    assert "| `normal_module_mm` | float | mm | required | > 0 | normal module m_n |" in md
+    assert "| `normal_module_mm` | float | mm | required | in [0.05, 100] | normal module m_n |" in md
     assert "| `helix_angle_deg` | float | deg | required | in (-90, 90) |" in md
     assert "| `profile_shift` | float | modules | default 0.0 |" in md
 

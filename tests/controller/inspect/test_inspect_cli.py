@@ -46,6 +46,7 @@ def test_json_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     out = json.loads(capsys.readouterr().out)
     assert out["summary"]["teeth"] == 30 and out["summary"]["hand"] == "right"
     assert out["iso1328_2013"]["overall_class"] == 1
+    assert "clause 5.2.3" in out["iso1328_2013"]["rounding"]
     assert out["settings"]["profile_points"] == 5 and out["settings"]["helix_points"] == 5
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
 
@@ -56,6 +57,8 @@ def test_text_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     assert _run(["inspect", str(tmp_path / "rec.npz"), "--profile-points", "5", "--helix-points", "5"]) == 0
     text = capsys.readouterr().out
     assert "ISO 1328-1:2013" in text and "number of teeth" in text
+    # one line states the rounding the grading used
+    assert len([ln for ln in text.splitlines() if "clause 5.2.3" in ln]) == 1
 
 
 def test_bad_input_is_a_profile_error(tmp_path: Path) -> None:

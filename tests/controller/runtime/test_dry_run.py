@@ -30,3 +30,35 @@ def test_dry_run_moves_everything_and_cuts_nothing(run_job) -> None:
     assert meta["dry_run"] is True
     assert events[0]["kind"] == "start" and events[0]["dry_run"] is True
     assert any(e["kind"] == "dry_run" for e in events)
+
+
+def test_dry_run_with_crowning_and_taper_stays_clear_by_construction(run_job) -> None:
+    """Crowning and taper move X deeper at the face ends; the dry run's offset covers them,
+    so X never comes nearer than the clearance anywhere on the pass (the record's meta has
+    the positions to check against)."""
+    res, runner, arrays, meta, _events = run_job("diagonal-crowned.toml", options={"dry_run": True})
+    assert res.completed, res.stop_reason
+    lo, hi = runner.plan.x_excursion_mm()
+    assert hi - lo > 0.01  # the job's crowning and taper do move X
+    clear = meta["x_touch_mm"] + runner.job.clearance_mm
+    referenced = np.arange(arrays["t_s"].size) >= np.argmax(arrays["phase"] == PHASE_CODES["approach"])
+    assert arrays["cmd_X"][referenced].min() >= clear - 2e-5
+    assert arrays["act_X"][referenced].min() >= clear - 0.005
+
+
+def test_dry_run_invariant_stops_an_x_that_moves_inside(run_job, at_cut_fraction) -> None:
+    """Checked every cycle, not only in the summary: a dry run whose X is commanded inside
+    the clearance (here by a hook, as a bug would) stops at once and retracts."""
+
+    def push_in(r) -> None:
+        r.ctx.motion["X"].move_to(r.ctx.t, r.plan.x_touch + 0.5)
+
+    res, runner, arrays, meta, _events = run_job(
+        "spur.toml", options={"dry_run": True}, hooks=[at_cut_fraction(0.3, push_in)]
+    )
+    assert not res.completed
+    assert res.stop_reason is not None and res.stop_reason.startswith("dry_run: dry run: X at")
+    clear = meta["x_touch_mm"] + runner.job.clearance_mm
+    # stopped before the hob reached the blank's tip, and retracted
+    assert arrays["act_X"][np.isfinite(arrays["act_X"])].min() > meta["x_touch_mm"]
+    assert res.x_retracted and arrays["act_X"][-1] >= clear - 0.01

@@ -183,13 +183,16 @@ def test_sync_error_leaves_the_coarse_window(run_job, at_cut_fraction) -> None:
     assert [e["kind"] for e in events][-1] == "end"
 
 
-def test_an_embedded_simulator_error_is_not_hidden(run_job, at_cut_fraction) -> None:
-    """An exception inside the simulator's own callbacks (which canopen only logs) ends the
-    run with an error naming it; the record says so."""
-    from hobsync.controller.errors import ControllerError
+def test_an_embedded_simulator_error_is_not_hidden(run_job, at_cut_fraction, check_stop) -> None:
+    """An exception inside the simulator's own callbacks (which canopen only logs) is not
+    hidden: it becomes the synchronized stop, its reason names the error, and the record
+    says so.  It never ends the run with the hob in the part."""
 
     def break_sim(r) -> None:
         r.rt.simulators["can0"].record_error(RuntimeError("injected simulator bug"), "test hook")
 
-    with pytest.raises(ControllerError, match="embedded simulator of bus 'can0' failed in test hook"):
-        run_job("spur.toml", hooks=[at_cut_fraction(0.2, break_sim)])
+    res, runner, arrays, _meta, events = run_job("spur.toml", hooks=[at_cut_fraction(0.2, break_sim)])
+    assert "embedded simulator of bus 'can0' failed in test hook" in (res.stop_reason or "")
+    errors = [e for e in events if e["kind"] == "error"]
+    assert len(errors) == 1 and "injected simulator bug" in errors[0]["message"]  # reported once
+    check_stop(res, runner, arrays, events)

@@ -85,8 +85,8 @@ def frame_log(r: Rig) -> Iterator[FrameLog]:
 
 
 def rpdo2(data: bytes) -> tuple[int, int]:
-    """(controlword, mode) of an RPDO2 payload."""
-    cw, mode = struct.unpack("<Hb", data)
+    """(controlword, mode) of an RPDO2 payload (its third object is 0x6085)."""
+    cw, mode, _decel = struct.unpack("<HbI", data)
     return cw, mode
 
 
@@ -113,6 +113,7 @@ def test_lean_profile_offers_csp_and_homing_and_refuses_csv_naming_the_object() 
         caps = r.drive.capabilities
         assert caps.modes == {Mode.CSP, Mode.HOMING}
         assert caps.velocity_feedforward  # 0x60B1 is mapped
+        assert caps.stop_ramp  # 0x6085 is mapped (RPDO2)
         for mode in (Mode.CSV, Mode.PROFILE_VELOCITY):
             with pytest.raises(DriveError, match=r"not supported.*target_velocity \(0x60FF\)") as info:
                 r.drive.activate(mode)
@@ -123,7 +124,7 @@ def test_lean_profile_offers_csp_and_homing_and_refuses_csv_naming_the_object() 
         assert od.sdo[0x1017].raw == 100
         assert od.sdo[0x1016][1].raw == (127 << 16) | 300
         assert [m.trans_type for m in (od.tpdo.map[1], od.tpdo.map[2])] == [1, SLOW]
-        assert [v.index for v in od.rpdo.map[2].map] == [0x6040, 0x6060]
+        assert [v.index for v in od.rpdo.map[2].map] == [0x6040, 0x6060, 0x6085]
 
 
 HEAD = f"""protocol = "cia402"

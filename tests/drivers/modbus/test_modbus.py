@@ -224,6 +224,57 @@ def test_idempotent_write_is_retried_and_reports_it(pair) -> None:  # type: igno
     assert _raw(pair, 0x0002, 2) == [V >> 16, V & 0xFFFF]
 
 
+@pytest.mark.parametrize(
+    ("fc", "echo", "words"),
+    [(FC16, "address", "address 0x0003, written 0x0002"), (FC16, "count", "count 3, written 2")],
+)
+def test_a_write_echo_naming_another_register_is_garbled_retried_then_bus_error(
+    pair,
+    fc: int,
+    echo: str,
+    words: str,  # type: ignore[no-untyped-def]
+) -> None:
+    c = Cycler(pair)
+    c.configure()
+    c.enable(Mode.CSV)
+    c.cycle(Setpoint(velocity_counts_per_s=0))
+    pair.sim.inject("wrong_echo", function_code=fc, echo=echo)  # every answer to the setpoint write
+    exc = c.until_error(Setpoint(velocity_counts_per_s=V))
+    assert isinstance(exc, BusError)
+    assert "write velocity_target: garbled answer (the write echo names " + words in str(exc)
+    assert "after 3 attempt(s)" in str(exc)  # idempotent: retried as for any garbled answer
+    protocol = c.kinds(EventKind.PROTOCOL)
+    assert len(protocol) == 3 and all(words in e.message and isinstance(e.error, BusError) for e in protocol)
+    assert len(c.kinds(EventKind.RETRY)) == 2
+    assert pair.drive.state is Lifecycle.FAULT
+
+
+def test_a_wrong_fc06_value_echo_of_a_control_write_is_not_retried(pair) -> None:  # type: ignore[no-untyped-def]
+    c = Cycler(pair)
+    c.configure()
+    pair.sim.inject("wrong_echo", function_code=FC06, address=0x0000, echo="value", count=1)
+    pair.drive.activate(Mode.CSV)
+    exc = c.until_error(Setpoint())
+    assert (
+        isinstance(exc, BusError) and "the write echo names value" in str(exc) and "not retried" in str(exc)
+    )
+    assert _requests(pair, FC06, 0x0000) == 1  # a fault-reset / enable edge is never repeated blindly
+    assert [e.kind for e in c.kinds(EventKind.PROTOCOL)] == [EventKind.PROTOCOL]
+
+
+def test_a_correct_echo_passes_and_the_injection_counts_down(pair) -> None:  # type: ignore[no-untyped-def]
+    c = Cycler(pair)
+    c.configure()
+    c.enable(Mode.CSV)
+    pair.sim.inject("wrong_echo", function_code=FC16, count=1)
+    c.cycle(Setpoint(velocity_counts_per_s=V))
+    a = c.cycle(Setpoint(velocity_counts_per_s=V))  # the retry got a true echo
+    assert a.age_cycles == 0 and pair.drive.state is Lifecycle.ACTIVE
+    assert len(c.kinds(EventKind.PROTOCOL)) == 1 and len(c.kinds(EventKind.RETRY)) == 1
+    with pytest.raises(ValueError, match="echo must be one of address, value, count"):
+        pair.sim.inject("wrong_echo", echo="checksum")
+
+
 @contextmanager
 def _slow_drive(tmp_path: Path, timeout_s: float, delay_s: float) -> Iterator[tuple[ModbusPair, Cycler]]:
     """A configured drive whose next feedback answer comes ``delay_s`` late (within the
