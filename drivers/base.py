@@ -74,6 +74,9 @@ class Capabilities:
     #: the drive takes :attr:`Setpoint.stop_decel_counts_per_s2` every cycle (CiA 402: 0x6085
     #: mapped in an RPDO), so its own quick stop and fault reaction ramp down at it
     stop_ramp: bool = False
+    #: the drive's slowest report repeats every this many cycles (CiA 402: the largest TPDO
+    #: transmission type): a job started at the same phase of it sees the same data
+    report_cycles: int = 1
 
 
 @dataclass(frozen=True)
@@ -240,6 +243,11 @@ class Drive(ABC):
     # -- events and errors -----------------------------------------------------------
     def add_listener(self, listener: Listener) -> None:
         self._listeners.append(listener)
+
+    def remove_listener(self, listener: Listener) -> None:
+        """Stop delivering events to ``listener`` (absent: nothing happens)."""
+        if listener in self._listeners:
+            self._listeners.remove(listener)
 
     def emit(self, event: DriveEvent) -> None:
         """Deliver ``event`` to every listener.  A listener that raises is not hidden:

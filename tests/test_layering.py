@@ -5,6 +5,9 @@ way, profiles -> kinematics -> runtime -> drive interface -> bus or simulator.
 * the config layer imports no runtime, record, CLI or inspection;
 * the drivers import nothing of the controller but the error tree and the collector;
 * the simulators import no controller at all, only the drivers' packages;
+* the runtime (the job's cycle) knows no operator: it imports no control, service or CLI;
+* the control room (the controller and its state machine) imports no transport: no
+  service, no CLI; the service imports no CLI;
 * there is no import cycle between modules (imports inside functions count too).
 
 Also the size rule of the tree: no class above about 400 lines, no function above about 80.
@@ -106,6 +109,31 @@ def test_simulators_import_no_controller() -> None:
     assert _violations("hobsync.simulators", ("hobsync.simulators", "hobsync.drivers")) == []
 
 
+def _importers_of(prefix: str, target: str) -> list[str]:
+    return [
+        f"{n} imports {d}"
+        for n, deps in GRAPH.items()
+        if n.startswith(prefix)
+        for d in sorted(deps)
+        if d.startswith(target)
+    ]
+
+
+@pytest.mark.parametrize(
+    ("room", "forbidden"),
+    [
+        ("hobsync.controller.runtime", "hobsync.controller.control"),
+        ("hobsync.controller.runtime", "hobsync.controller.service"),
+        ("hobsync.controller.runtime", "hobsync.controller.cli"),
+        ("hobsync.controller.control", "hobsync.controller.service"),
+        ("hobsync.controller.control", "hobsync.controller.cli"),
+        ("hobsync.controller.service", "hobsync.controller.cli"),
+    ],
+)
+def test_operator_rooms_layer_one_way(room: str, forbidden: str) -> None:
+    assert _importers_of(room, forbidden) == []
+
+
 def test_no_import_cycles() -> None:
     state: dict[str, int] = {}
     cycles: list[list[str]] = []
@@ -131,6 +159,7 @@ def test_the_graph_is_read() -> None:
     """The checks above see real edges (a broken reader would pass them vacuously)."""
     assert "hobsync.controller.errors" in GRAPH["hobsync.controller.kinematics.helicoid"]
     assert "hobsync.controller.runtime.coupling" in GRAPH["hobsync.controller.runtime.runner"]
+    assert "hobsync.controller.control.controller" in GRAPH["hobsync.controller.service.app"]
     assert len(MODULES) > 60
 
 

@@ -23,7 +23,20 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-LIBS = ("numpy", "canopen", "python-can", "pymodbus", "pyserial", "ruckig", "shapely", "rich", "matplotlib")
+LIBS = (
+    "numpy",
+    "canopen",
+    "python-can",
+    "pymodbus",
+    "pyserial",
+    "ruckig",
+    "shapely",
+    "rich",
+    "matplotlib",
+    "fastapi",
+    "uvicorn",
+    "sse-starlette",
+)
 
 
 def machine_info() -> dict[str, str]:
@@ -124,6 +137,12 @@ def b_inspect(quick: bool) -> dict[str, Any]:
     return bench_inspect.run()
 
 
+def b_service(quick: bool) -> dict[str, Any]:
+    from . import bench_service
+
+    return bench_service.run(window_s=3.0 if quick else 10.0)
+
+
 BENCHMARKS: dict[str, tuple[str, Callable[[bool], dict[str, Any]]]] = {
     "kinematics": ("Kinematics core: setup sheet and EGB compute per cycle", b_kinematics),
     "drift": ("EGB drift, exact integer gearbox vs float64 running sum", b_drift),
@@ -132,6 +151,7 @@ BENCHMARKS: dict[str, tuple[str, Callable[[bool], dict[str, Any]]]] = {
     "busload": ("CAN bus load of each shipped machine (worst-case bit stuffing)", b_busload),
     "runtime": ("End-to-end job on the simulated machine: sync error, speed, compute", b_runtime),
     "inspect": ("Virtual gear inspection of a typical record", b_inspect),
+    "service": ("hobsync serve on the wall clock: overruns alone and with 20 readers + SSE", b_service),
 }
 
 
@@ -226,6 +246,26 @@ HEADLINES: list[tuple[str, str, tuple[str, ...], str]] = [
         "{:.0f} µs",
     ),
     ("inspection of a 30-tooth, 20 mm record", "< 60 s", ("inspect", "inspect_s"), "{:.1f} s"),
+    ("service, 8 ms wall-clock cycle: overrun share alone", "", ("service", "overrun_share_alone"), "{:.2%}"),
+    (
+        "service: overrun share, 20 readers polling at 10 Hz + SSE",
+        "",
+        ("service", "overrun_share_with_polling_readers"),
+        "{:.2%}",
+    ),
+    (
+        "service: overrun share, 20 readers flat out + SSE",
+        "",
+        ("service", "overrun_share_with_readers"),
+        "{:.2%}",
+    ),
+    (
+        "service: status reads/s, SSE snapshots/s",
+        ">= 10 Hz SSE",
+        ("service", "with_readers", "status_reads_per_s"),
+        "{:.0f}",
+    ),
+    ("service CPU with readers / without", "", ("service", "cpu_ratio_with_over_without"), "{:.2f}"),
 ]
 #: a second value shown after a slash, by label
 SECOND = {
@@ -233,6 +273,7 @@ SECOND = {
     "Modbus RTU FC03 p50 / p99": ("modbus", "rtu", "fc03_read_6", "p99_us"),
     "main job: simulated time / wall time": ("runtime", "setpoint", "wall_s"),
     "controller compute per cycle p50 / p99": ("runtime", "setpoint", "compute_p99_us"),
+    "service: status reads/s, SSE snapshots/s": ("service", "with_readers", "sse_snapshots_per_s"),
 }
 
 
@@ -252,6 +293,11 @@ Notes on reading these figures:
   simulator and the receive threads share the 2 cores.
 * **Modbus RTU.** Runs over a socat pty, which does not pace bytes to the baud rate. The map's
   own wire time (`rtu.rtu_wire_ms`) is what a real 115200-baud line needs.
+* **Service.** `hobsync serve --realtime` on an 8 ms wall-clock cycle, each window in a fresh
+  service process: nobody reading; 20 readers polling `/api/status` at 10 Hz plus an SSE client
+  (twenty HMIs); the same 20 readers flat out. The HTTP server shares the cycle's process (and
+  the GIL), so a flood of reads shows up as overruns; the machine's monitors stop it safely when
+  the cycle falls too far behind.
 """
 
 

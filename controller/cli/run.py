@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hobsync.controller.errors import HobsyncError, ProfileError
+from hobsync.controller.errors import DriveError, HobsyncError, ProfileError, UsageError
 
 from .common import EXIT_FAULT, EXIT_OK, check_output_path, console
 from .replay import load_record, show_record
@@ -45,6 +45,12 @@ def register(sub: Any) -> None:
         "cut's infeed is corrected by the setup sheet's span calculation",
     )
     r.add_argument("--no-inspect", action="store_true", help="skip the inspection of the cut gear at the end")
+    r.add_argument(
+        "--yes",
+        "--unattended",
+        action="store_true",
+        help="confirm the operator prompts (tool change, manual swivel, load the next part) as they come",
+    )
     r.add_argument(
         "--fault",
         action="append",
@@ -84,10 +90,11 @@ def _progress_bar(con: Any) -> tuple[Any, Any]:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from hobsync.controller.config.profiles import load_job, resolve_path
+    from hobsync.controller.control.controller import MachineController
     from hobsync.controller.runtime.engine import SimClock, WallClock
     from hobsync.controller.runtime.faults import parse_faults
     from hobsync.controller.runtime.machine import MachineRuntime
-    from hobsync.controller.runtime.runner import JobRunner, RunOptions
+    from hobsync.controller.runtime.runner import RunOptions, record_name
 
     check_output_path("--plot", args.plot)
     check_output_path("--record", args.record)
@@ -100,26 +107,35 @@ def cmd_run(args: argparse.Namespace) -> int:
     bar, show = _progress_bar(con)
     opts = RunOptions(
         dry_run=args.dry_run,
-        record_path=Path(args.record) if args.record else None,
         progress=show,
         coupling=args.coupling,
         realtime=realtime,
         measured_span_mm=args.span_measured,
         faults=faults,
+        unattended=False,
     )
-    runner = JobRunner(job, rt, opts)  # ProfileError: the job cannot run here -> exit 2, no motion
+    ctl = MachineController(job.machine, clock, runtime=rt)
+    problems = ctl.check(job, opts)  # the job cannot run here -> exit 2, before any bus traffic
+    if problems:
+        raise ProfileError(problems)
+    unattended = _unattended(args, simulated=rt.simulated, con=con)
+    record_path = Path(args.record) if args.record else Path(record_name(job))
     failure: HobsyncError | None = None
     try:
-        with bar:
-            res = runner.run(clock)
-        record = res.record
-        completed = res.completed
-    except ProfileError:  # refused before any motion (a --fault its simulator cannot inject)
-        raise
-    except HobsyncError as exc:  # the machine did not start or a run aborted: the record says why
+        ctl.open()
+    except DriveError as exc:  # the machine did not start: the record says why, nothing moved
         failure = exc
-        record = runner.recorder.npz_path if runner.recorder is not None else None
+        record = ctl.record_start_failure(job, opts, record_path, exc)
         completed = False
+    else:
+        try:
+            with bar:
+                completed = operate(ctl, job, opts, record_path, unattended, bar, con)
+        finally:
+            ctl.close()
+        record = ctl.runner.records.paths[-1] if ctl.runner and ctl.runner.records.paths else None
+        if ctl.runner is not None and ctl.runner.ctx is not None and len(ctl.runner.records.paths) > 1:
+            _print_parts(con, ctl)
     if record is not None and Path(record).is_file():
         arrays, meta, events = load_record(record)
         show_record(con, arrays, meta, events, title=f"{job.file}: {job.name}", plot_path=args.plot)
@@ -129,6 +145,108 @@ def cmd_run(args: argparse.Namespace) -> int:
     if failure is not None:
         print(f"hobsync run: error: {failure}", file=sys.stderr)
     return EXIT_OK if completed else EXIT_FAULT
+
+
+def _unattended(args: argparse.Namespace, *, simulated: bool, con: Any) -> bool:
+    """Who confirms the prompts: the operator at the terminal, or the run itself (``--yes``;
+    also on a simulated machine without a terminal).  Real drives without a terminal and
+    without ``--yes`` are refused before anything opens."""
+    if args.yes:
+        return True
+    if sys.stdin.isatty():
+        return False
+    if simulated:
+        con.print("no terminal: the prompts are confirmed as they come (simulated drives)")
+        return True
+    raise UsageError(
+        "real drives and no terminal to confirm the operator prompts on: give --yes to confirm "
+        "them unattended (the operator must have set the machine up beforehand)"
+    )
+
+
+def operate(ctl: Any, job: Any, opts: Any, record_path: Path, unattended: bool, bar: Any, con: Any) -> bool:
+    """The terminal operator: load, cycle start, the prompts, Ctrl-C (first: the
+    synchronized stop; second: the emergency stop), until the job ends.  True: completed."""
+    from hobsync.controller.control.state import CommandRefused, State
+
+    ctl.start_thread()
+    problems = ctl.load(job, opts)
+    if problems:  # validated above; the files changed since?
+        raise ProfileError(problems)
+    _wait(lambda: ctl.runner is not None and ctl.runner.job is job)
+    ctl.start(unattended=unattended, record_path=record_path)
+    answered: set[str] = set()
+    interrupts = 0
+    while True:
+        try:
+            _wait(lambda: ctl.jobs_ended > 0 or _prompt(ctl, answered) is not None, poll_s=0.02)
+            if ctl.jobs_ended > 0 and ctl.state is not State.STOPPING:
+                break
+            prompt = _prompt(ctl, answered)
+            if prompt is not None:
+                answered.add(prompt["id"])
+                _ask(ctl, prompt, bar, con)
+        except KeyboardInterrupt:
+            interrupts += 1
+            try:
+                if interrupts == 1:
+                    con.print("Ctrl-C: synchronized stop and retract (Ctrl-C again: emergency stop)")
+                    ctl.stop()
+                else:
+                    ctl.estop()
+            except CommandRefused:
+                pass
+    return bool(ctl.last_result and ctl.last_result["completed"])
+
+
+def _prompt(ctl: Any, answered: set[str]) -> dict[str, Any] | None:
+    p = ctl.status().get("prompt")
+    return p if p is not None and p["id"] not in answered else None
+
+
+def _ask(ctl: Any, prompt: dict[str, Any], bar: Any, con: Any) -> None:
+    """Show a prompt and wait for the operator: Enter confirms, ``s`` stops the job."""
+    from hobsync.controller.control.state import CommandRefused
+
+    bar.stop()
+    try:
+        values = ", ".join(f"{k} = {v}" for k, v in prompt["values"].items())
+        con.print(f"[bold]{prompt['text']}[/bold]" + (f" ({values})" if values else ""))
+        answer = input("  Enter when done, s + Enter to stop the job: ").strip().lower()
+    except EOFError:
+        answer = "s"
+    finally:
+        bar.start()
+    try:
+        if answer == "s":
+            ctl.stop()
+        else:
+            ctl.confirm(prompt["id"])
+    except CommandRefused as exc:
+        con.print(f"  {exc}")
+
+
+def _wait(cond: Any, poll_s: float = 0.005, timeout_s: float = 30.0 * 24 * 3600) -> None:
+    import time
+
+    t_end = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > t_end:
+            raise HobsyncError("the controller did not answer")
+        time.sleep(poll_s)
+
+
+def _print_parts(con: Any, ctl: Any) -> None:
+    from rich.table import Table
+
+    ctx = ctl.runner.ctx
+    t = Table(title="parts")
+    for col in ("part", "record", "cycle time"):
+        t.add_column(col)
+    for i, path in enumerate(ctl.runner.records.paths):
+        cycle = f"{ctx.part_times_s[i]:.2f} s" if i < len(ctx.part_times_s) else "(not finished)"
+        t.add_row(str(i + 1), str(path), cycle)
+    con.print(t)
 
 
 def _print_inspection(con: Any, record: Any) -> None:

@@ -159,6 +159,25 @@ MONITOR_KEYS: dict[str, Key] = {
     "max_overruns": Key(
         "int", required=False, default=5, rule=Range(1, 1000), doc="consecutive late cycles before a stop"
     ),
+    "following_error_mm": Key(
+        "float",
+        required=False,
+        default=0.2,
+        rule=Range(0.001, 10),
+        unit="mm or deg",
+        doc="following-error limit of X, Y, Z and A (B and C: against the sync windows)",
+    ),
+}
+
+#: the operator's overrides (a share of the programmed value); the hob speed stays within the
+#: hob's and the B axis's limits whatever the override
+OVERRIDE_KEYS: dict[str, Key] = {
+    "feed_min": Key("float", required=False, default=0.0, rule=Range(0, 1), doc="lowest feed override"),
+    "feed_max": Key(
+        "float", required=False, default=1.5, rule=Range(1, 2), doc="highest feed override (Z and X feed)"
+    ),
+    "hob_min": Key("float", required=False, default=0.5, rule=Range(0.1, 1), doc="lowest hob override"),
+    "hob_max": Key("float", required=False, default=1.2, rule=Range(1, 1.5), doc="highest hob override"),
 }
 
 JOB_KEYS: dict[str, Key] = {
@@ -224,6 +243,7 @@ TABLES: tuple[tuple[str, str, dict[str, Key]], ...] = (
     ("machines", "[buses.NAME]", BUS_KEYS),
     ("machines", "[axes.L]", AXIS_KEYS),
     ("machines", "[monitor]", MONITOR_KEYS),
+    ("machines", "[overrides]", OVERRIDE_KEYS),
     ("jobs", "[job]", JOB_KEYS),
     ("jobs", "[[cuts]]", CUT_KEYS),
     ("jobs", "[crowning]", CROWNING_KEYS),

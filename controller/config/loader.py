@@ -43,6 +43,23 @@ def _merge(base: dict[str, Any], child: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _anchor(doc: Any, folder: Path) -> Any:
+    """A document read through ``extends`` with its relative profile paths (strings ending
+    in ``.toml``) made relative to its own folder: a path in a profile is relative to the
+    file that writes it, also when another file extends it."""
+    if isinstance(doc, dict):
+        return {k: _anchor(v, folder) for k, v in doc.items()}
+    if isinstance(doc, list):
+        return [_anchor(v, folder) for v in doc]
+    if isinstance(doc, str) and doc.endswith(".toml") and not Path(doc).is_absolute():
+        try:
+            if (folder / doc).is_file():
+                return str(folder / doc)
+        except (OSError, ValueError):
+            pass
+    return doc
+
+
 class Loader:
     """Resolves references, ``extends`` chains and cycles; collects every problem."""
 
@@ -103,6 +120,6 @@ class Loader:
                 self._stack.pop()
             if base is None:
                 return None
-            doc = _merge(base, doc)
+            doc = _merge(_anchor(base, base_path.parent), doc)
             doc[table].pop("extends", None)
         return doc

@@ -90,6 +90,8 @@ class Machine:
     buses: dict[str, BusConfig]
     axes: dict[str, AxisConfig]
     monitor: dict[str, Any]
+    #: feed_min, feed_max, hob_min, hob_max (shares of the programmed values)
+    overrides: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ from .keys import (
     JOB_KEYS,
     MACHINE_KEYS,
     MONITOR_KEYS,
+    OVERRIDE_KEYS,
     TAPER_KEYS,
 )
 from .loader import Loader, builtin_dir, builtin_profiles, display
@@ -222,7 +223,7 @@ def machine_from(path: Path, disp: str, doc: dict[str, Any], lo: Loader) -> Mach
     from .rules import machine_problems
 
     c = lo.collector(disp)
-    c.tables(doc, {"machine", "buses", "axes", "monitor"}, {"machine", "buses", "axes"})
+    c.tables(doc, {"machine", "buses", "axes", "monitor", "overrides"}, {"machine", "buses", "axes"})
     n = len(c)
     m = c.validate("machine", doc.get("machine", {}), MACHINE_KEYS)
     buses = _buses(c, doc)
@@ -247,10 +248,11 @@ def machine_from(path: Path, disp: str, doc: dict[str, Any], lo: Loader) -> Mach
     mon = c.validate("monitor", doc.get("monitor", {}), MONITOR_KEYS)
     if len(c) == k1 and not (mon["sync_fine_um"] < mon["sync_coarse_um"] < mon["sync_retract_um"]):
         c.add("monitor.sync_coarse_um", "windows must grow: sync_fine_um < sync_coarse_um < sync_retract_um")
+    ov = c.validate("overrides", doc.get("overrides", {}), OVERRIDE_KEYS)
     if len(c) > n:
         return None
     machine = Machine(
-        disp, m["name"], m["description"], m["cycle_ms"] / 1000.0, m["coupling"], buses, axes, mon
+        disp, m["name"], m["description"], m["cycle_ms"] / 1000.0, m["coupling"], buses, axes, mon, ov
     )
     for p in machine_problems(machine, lo.checked_drives):
         lo.problems.append(p)

@@ -35,6 +35,10 @@ Axis senses are those of docs/sign-conventions.md.
 ``stopping``           1.0 from the cycle a synchronized stop starts to the end of the run
 ``cut``                the cut index, 0-based; -1 outside the cuts
 ``face_fraction``      the fraction of the present axial pass done, 0..1
+``feed_scale``         the feed in force as a share of the programmed one: the feed
+                       override, 0 during a feed hold
+``hob_override``       the hob speed override in force (the table follows)
+``part``               the part (blank) being cut, 1-based
 =====================  ==================================================================
 
 For example, "the table stays coupled until X has retracted" reads: in every row with
@@ -49,8 +53,8 @@ For example, "the table stays coupled until X has retracted" reads: in every row
 into a :class:`~hobsync.controller.errors.ProfileError`, never another exception, and
 bound what they read (:mod:`.reading`):
 
-* a ``.npz`` (and a ``.part``) of at most 2 GiB, unpacked too (6.5 hours of 2 ms cycles
-  of the runtime's 23 columns; the recorder itself writes any length), with at most 256
+* a ``.npz`` (and a ``.part``) of at most 2 GiB, unpacked too (5.7 hours of 2 ms cycles
+  of the runtime's 26 columns; the recorder itself writes any length), with at most 256
   members, each a ``.npy`` array whose header is checked before anything is allocated; object
   arrays are refused (no pickle is ever loaded) and the zip's CRC-32 is checked, so a bit
   flip is an error, not a changed value;
@@ -112,6 +116,7 @@ PHASES: tuple[str, ...] = (
     "stop",
     "done",
     "measure_phase",
+    "jog",  #: a jog of the ready machine (not in a job's record)
 )
 PHASE_CODES: dict[str, int] = {name: i for i, name in enumerate(PHASES)}
 #: the coupling states, in code order (``coupling`` column value = index)
@@ -128,6 +133,9 @@ COLUMNS: tuple[str, ...] = (
     "stopping",
     "cut",
     "face_fraction",
+    "feed_scale",
+    "hob_override",
+    "part",
 )
 #: the arrays a record must have (A is optional and then constant = meta swivel_deg)
 REQUIRED_ARRAYS: tuple[str, ...] = (

@@ -27,6 +27,19 @@ from .motion import AxisMotion
 from .stop import StopMode
 
 
+@dataclass(frozen=True)
+class Prompt:
+    """An operator prompt: nothing moves until it is confirmed (``confirm(id)``)."""
+
+    id: str
+    kind: str  #: swivel, tool_change, load_part
+    text: str
+    values: dict[str, Any] = field(default_factory=dict)  #: what the operator must set
+
+    def to_json(self) -> dict[str, Any]:
+        return {"id": self.id, "kind": self.kind, "text": self.text, "values": dict(self.values)}
+
+
 @dataclass
 class RunContext:
     """The state of one run that the sequence and the stop work on (module docstring)."""
@@ -37,7 +50,7 @@ class RunContext:
     motion: dict[str, AxisMotion]
     coupling: Coupling
     monitors: Monitors
-    recorder: Recorder
+    recorder: Recorder | None  #: the record of the present part (None between parts)
     period_s: float
     t: float = 0.0  #: motion time: one period per executed cycle, s
     cycle: Cycle | None = None  #: the cycle being executed
@@ -63,11 +76,38 @@ class RunContext:
     phase_obtained_deg: float | None = None  #: tooth-gap phase after engaging, deg
     phase_measured_deg: float | None = None  #: tooth-gap phase the sensor measured, deg
     deferred_alarms: list[Alarm] = field(default_factory=list)  #: raised inside the sequence
+    # -- the operator (see :mod:`hobsync.controller.runtime.operate`) ----------------------
+    feed_override: float = 1.0  #: scales the Z feed and the X infeed
+    hob_override: float = 1.0  #: scales the hob speed (the table follows; feed per rev kept)
+    held: bool = False  #: feed hold: Z, X and Y stop on their ramps, the hob turns, coupled
+    prompt: Prompt | None = None  #: what the operator must do before anything moves on
+    confirmed: set[str] = field(default_factory=set)  #: prompt ids the operator confirmed
+    unattended: bool = False  #: prompts are confirmed as they come (``--yes``)
+    prompts_seen: int = 0  #: prompts raised so far (their ids count up)
+    part_times_s: list[float] = field(default_factory=list)  #: cycle time of every finished part
+    mounted_hob: str | None = None  #: the hob the operator confirmed mounted
+    swivel_set_deg: float | None = None  #: the swivel the operator confirmed set by hand
+    jog: Any = None  #: a jog of a coupled axis requested during a hold (operate.JogRequest)
+    jogging: bool = False  #: a coupled jog is running (during a hold)
+    #: velocity jogs: axis -> the machine time (s) at which it stops unless repeated
+    jog_keepalive: dict[str, float] = field(default_factory=dict)
+    feed_held: bool = False  #: the hold has taken effect: the feed axis of the move stands
+    #: told when a part begins and ends: ``part_hook("begin" | "end", part)`` (the runner
+    #: opens and closes the part's record)
+    part_hook: Callable[[str, int], None] | None = None
+    #: every event also goes here (the controller's event log); None: only the record
+    sink: Callable[[dict[str, Any]], None] | None = None
 
     # -- events and phases ----------------------------------------------------------------
     def event(self, kind: str, message: str, **fields: Any) -> None:
+        """An event: into the part's record (if one is open) and to the event sink (the
+        controller's event log, if any)."""
         cyc = self.cycle
-        self.recorder.event(cyc.t_s if cyc else 0.0, cyc.n if cyc else 0, kind, message, **fields)
+        t_s, n = (cyc.t_s if cyc else 0.0), (cyc.n if cyc else 0)
+        if self.recorder is not None:
+            self.recorder.event(t_s, n, kind, message, **fields)
+        if self.sink is not None:
+            self.sink({"t_s": t_s, "cycle": n, "kind": kind, "message": message, **fields})
 
     def set_phase(self, phase: str) -> None:
         if phase != self.phase:
@@ -94,6 +134,25 @@ class RunContext:
         yield from self.wait(
             lambda: all(self.motion[x].done(self.t) for x in letters), timeout_s, f"move of {letters}"
         )
+
+    def await_prompt(self, kind: str, text: str, **values: Any) -> Generator[None, None, None]:
+        """Raise a prompt and wait, cycle by cycle, until it is confirmed (at once when
+        unattended).  Nothing is commanded to move meanwhile: the sequence waits here."""
+        self.prompts_seen += 1
+        prompt = Prompt(f"p{self.prompts_seen}", kind, text, values)
+        self.prompt = prompt
+        self.event("prompt", text, prompt_id=prompt.id, prompt_kind=kind, values=values)
+        if self.unattended:
+            self.confirmed.add(prompt.id)
+        while prompt.id not in self.confirmed:
+            yield
+        self.prompt = None
+        self.event("confirmed", f"{prompt.id}: {text}", prompt_id=prompt.id, unattended=self.unattended)
+
+    @property
+    def feed_scale(self) -> float:
+        """The share of the programmed feed in force: 0 while held."""
+        return 0.0 if self.held else self.feed_override
 
     # -- derived --------------------------------------------------------------------------
     def phase_deg(self) -> float | None:

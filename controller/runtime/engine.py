@@ -24,6 +24,8 @@ Clocks:
   waits for the next deadline (it jumps there) or when a test injects work time with
   :meth:`SimClock.advance` (a stall, a slow cycle).  The simulators step per SYNC, so a
   run is deterministic and as fast as the host allows.
+* :class:`PacedSimClock`: the simulated clock paced to the wall clock (the service on
+  embedded simulators: deterministic lockstep, seen in real time).
 * :class:`WallClock`: ``time.perf_counter``; waits by sleeping until shortly before the
   deadline, then spinning.
 
@@ -53,6 +55,7 @@ from hobsync.drivers.base import Bus
 
 NS_PER_S = 1_000_000_000
 SPIN_S = 0.0003  #: WallClock: the last part of a wait is spent spinning, not sleeping
+PACE_MAX_LAG_S = 0.1  #: PacedSimClock: behind the wall clock by more than this, re-anchor
 TIMEOUT_BEGIN_CYCLE_SIM_S = 0.25  #: SimClock: real-time bound on waiting for in-process simulators
 
 
@@ -95,6 +98,36 @@ class SimClock:
         if dt_s < 0 or not math.isfinite(dt_s):
             raise ValueError(f"advance needs a finite dt_s >= 0, got {dt_s!r}")
         self._t_ns += round(dt_s * NS_PER_S)
+
+
+class PacedSimClock(SimClock):
+    """The simulated clock, paced to the wall clock: simulated time ``t`` is not reached
+    before ``t`` seconds of wall time have passed since the first wait.  The run stays
+    deterministic (the engine sees only simulated time, never late); a person watching sees
+    real time.  When the host falls behind by more than :data:`PACE_MAX_LAG_S`, the pace
+    is re-anchored (the machine time runs slower for a moment, never in a burst)."""
+
+    def __init__(self, start_s: float = 0.0):
+        super().__init__(start_s)
+        self._wall0: float | None = None  #: wall time of simulated time 0
+
+    def sleep_until(self, t_s: float) -> None:
+        super().sleep_until(t_s)
+        now = time.perf_counter()
+        if self._wall0 is None:
+            self._wall0 = now - self.now_s()
+        remaining = self._wall0 + self.now_s() - now
+        if remaining > 0:
+            time.sleep(remaining)
+        elif remaining < -PACE_MAX_LAG_S:
+            self._wall0 = now - self.now_s()
+
+    @property
+    def lag_s(self) -> float:
+        """How far the simulated time is behind the wall clock now, s."""
+        if self._wall0 is None:
+            return 0.0
+        return max(0.0, time.perf_counter() - self._wall0 - self.now_s())
 
 
 class WallClock:

@@ -19,7 +19,7 @@ once, in any phase while coupled).
 **Following error** (machine units, from the command sent one cycle before: the drive
 reaches a CSP target one SYNC period after it latched it): hob B and table C are
 compared at the pitch circle (C directly, B through the ratio) against half the coarse
-window; linear axes against :data:`LINEAR_FOLLOWING_LIMIT_MM`.
+window; X, Y, Z and A against the machine profile's ``following_error_mm`` (0.2 by default).
 
 **Drives**: every FAULT / HEARTBEAT_LOST / STALE_DATA event and every error raised by
 ``read()``/``write()`` is an alarm that stops; ``Actuals.age_cycles`` beyond
@@ -35,7 +35,6 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-LINEAR_FOLLOWING_LIMIT_MM = 0.2  #: following-error limit of X, Y, Z, A
 IN_SYNC_CYCLES = 25  #: cycles inside the fine window that count as "in sync"
 LIMIT_TOLERANCE_MM = 0.01  #: an actual this far beyond a soft limit is an alarm
 
@@ -62,6 +61,7 @@ class Monitors:
         self.retract_um = float(windows["sync_retract_um"])
         self.max_age = int(windows["max_data_age_cycles"])
         self.max_overruns = int(windows["max_overruns"])
+        self.following_limit = float(windows["following_error_mm"])  #: X, Y, Z, A (mm or deg)
         self.r_p_mm = pitch_radius_mm
         self.in_sync_cycles = 0  #: consecutive cycles inside the fine window
         self.max_stop_error_um = 0.0  #: largest |e| during a synchronized stop (while coupled)

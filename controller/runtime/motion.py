@@ -55,25 +55,17 @@ class JerkLimitedMove:
         ):
             if not (math.isfinite(lim) and lim > 0):
                 raise ControllerError(f"jerk-limited move: {name} must be positive, got {lim!r}")
-        inp = InputParameter(1)
-        # ruckig refuses a start outside the limits: widen them to the start state
-        vmax = max(max_velocity, abs(v0) * 1.01, abs(target_velocity) * 1.01)
-        amax = max(max_acceleration, abs(a0) * 1.01)
-        inp.current_position = [p0]
-        inp.current_velocity = [v0]
-        inp.current_acceleration = [a0]
-        inp.target_velocity = [target_velocity]
-        inp.target_acceleration = [0.0]
-        inp.max_velocity = [vmax]
-        inp.max_acceleration = [amax]
-        inp.max_jerk = [max_jerk]
-        if target_position is None:
-            inp.control_interface = ControlInterface.Velocity
-            inp.target_position = [p0]
-        else:
-            inp.target_position = [target_position]
         self._traj = Trajectory(1)
-        result = Ruckig(1).calculate(inp, self._traj)
+        # ruckig plans from a start beyond the limits (it brings the axis back inside them:
+        # a lower feed override slows a running axis down).  Should it refuse such a start,
+        # the limits are widened to the start state and the move planned again.
+        result = self._plan(
+            p0, v0, a0, target_position, target_velocity, max_velocity, max_acceleration, max_jerk
+        )
+        if result not in (Result.Working, Result.Finished):
+            vmax = max(max_velocity, abs(v0) * 1.01, abs(target_velocity) * 1.01)
+            amax = max(max_acceleration, abs(a0) * 1.01)
+            result = self._plan(p0, v0, a0, target_position, target_velocity, vmax, amax, max_jerk)
         if result not in (Result.Working, Result.Finished):
             raise ControllerError(
                 f"ruckig could not plan a move from p={p0!r} v={v0!r} a={a0!r} to "
@@ -83,6 +75,36 @@ class JerkLimitedMove:
         pe, ve, _ = self._traj.at_time(self.duration_s)
         self.end_position: float = float(pe[0])
         self.end_velocity: float = float(ve[0])
+
+    def _plan(
+        self,
+        p0: float,
+        v0: float,
+        a0: float,
+        target_position: float | None,
+        target_velocity: float,
+        vmax: float,
+        amax: float,
+        jmax: float,
+    ) -> Result:
+        inp = InputParameter(1)
+        inp.current_position = [p0]
+        inp.current_velocity = [v0]
+        inp.current_acceleration = [a0]
+        inp.target_velocity = [target_velocity]
+        inp.target_acceleration = [0.0]
+        inp.max_velocity = [vmax]
+        inp.max_acceleration = [amax]
+        inp.max_jerk = [jmax]
+        if target_position is None:
+            inp.control_interface = ControlInterface.Velocity
+            inp.target_position = [p0]
+        else:
+            inp.target_position = [target_position]
+        try:
+            return Ruckig(1).calculate(inp, self._traj)
+        except RuntimeError:  # ruckig raises on some inputs beyond its limits
+            return Result.Error
 
     def sample(self, t_s: float) -> tuple[float, float, float]:
         """(position, velocity, acceleration) at ``t_s`` after the start."""
@@ -110,12 +132,14 @@ class AxisMotion:
         self._func: Callable[[], float] | None = None
         self._prev_p = 0.0
         self._dt = 0.0  #: the period of the last step
+        self._target: float | None = None
 
     def reset(self, p: float) -> None:
         self.p = self._prev_p = p
         self.v = self.a = 0.0
         self._move = None
         self._func = None
+        self._target = None
 
     def move_to(
         self, t: float, target: float, *, vmax: float | None = None, amax: float | None = None
@@ -154,6 +178,7 @@ class AxisMotion:
         else:
             p0, v0, a0 = self.p + self.v * self._dt, self.v, self.a
         self._func = None
+        self._target = target
         self._move = JerkLimitedMove(
             p0,
             v0,
@@ -167,14 +192,30 @@ class AxisMotion:
         self._t0 = t
         return self._move.duration_s
 
+    def brake(self, t: float) -> None:
+        """Ramp to standstill from the present motion, but never past the planned move's
+        target (a move that would stop there sooner keeps its plan)."""
+        target, keep = self._target, (self._move, self._t0)
+        if self._move is None:
+            return
+        v_now = self._move.sample(t - self._t0)[1]
+        self.ramp_to(t, 0.0)
+        if target is not None and self._move is not None:
+            end = self._move.sample(self._move.duration_s)[0]
+            if (end - target) * v_now > 0:  # the ramp would overrun the target
+                self._move, self._t0 = keep
+                self._target = target
+
     def follow(self, func: Callable[[], float]) -> None:
         """Electronic cam: the position is ``func()`` every cycle (velocity by difference)."""
         self._move = None
+        self._target = None
         self._func = func
 
     def hold(self) -> None:
         self._move = None
         self._func = None
+        self._target = None
         self.v = self.a = 0.0
 
     def step(self, t: float, dt: float) -> None:
@@ -189,6 +230,16 @@ class AxisMotion:
 
     def done(self, t: float) -> bool:
         return self._move is None or self._move.done(t - self._t0)
+
+    @property
+    def cam(self) -> Callable[[], float] | None:
+        """The electronic cam the axis follows (``follow``), if any."""
+        return self._func
+
+    @property
+    def target(self) -> float | None:
+        """The end position of the planned move (None: a velocity ramp, a cam or none)."""
+        return self._target
 
     @property
     def moving(self) -> bool:

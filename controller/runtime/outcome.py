@@ -1,15 +1,74 @@
-"""What a run leaves for its record: the meta data (profiles as plain values, the run
-options, the plan's positions that the stop invariants are read against)."""
+"""What a run leaves: the meta data of its records (profiles as plain values, the run
+options, the plan's positions that the stop invariants are read against) and its
+:class:`RunResult`."""
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+from dataclasses import dataclass
 from fractions import Fraction
+from pathlib import Path
 from typing import Any
 
 from hobsync.controller.config.model import Job
 from hobsync.controller.config.plan import JobPlan
+from hobsync.controller.record.summary import summarize
+
+from .engine import EngineStats
+from .monitors import Alarm
+
+
+@dataclass
+class RunResult:
+    """What a run ended with."""
+
+    record: Path | None
+    time_s: float
+    cycles: int
+    sync: dict[str, float]  #: in steady cutting: rms/p99/max in µm and arcsec
+    sync_all: dict[str, float]  #: every coupled cycle
+    alarms: list[Alarm]
+    stop_reason: str | None
+    completed: bool  #: the job ran to its end without a stop
+    engine: EngineStats
+    max_stop_error_um: float
+    x_retracted: bool
+    phase_deg: float | None  #: the tooth-gap phase obtained (store it for a re-cut)
+    events: int
+    phase_measured_deg: float | None = None  #: the phase the tooth-gap sensor measured
+    infeed_correction_mm: float = 0.0  #: dX applied to the last cut (+ = out)
+    homed: tuple[str, ...] = ()  #: axes referenced by their drive's homing mode
+    records: tuple[Path, ...] = ()  #: every part's record
+    part_times_s: tuple[float, ...] = ()  #: cycle time of every finished part
+
+
+def run_result(runner: Any) -> RunResult:
+    """The result of ``runner`` (a :class:`~hobsync.controller.runtime.runner.JobRunner`) now."""
+    ctx, sup = runner.ctx, runner._supervisor
+    r_p = runner.job.gear.pitch_radius_mm
+    eng = runner._engine.stats if runner._engine else EngineStats()
+    paths = runner.records.paths
+    return RunResult(
+        paths[-1] if paths else None,
+        ctx.t if ctx else 0.0,
+        eng.cycles,
+        summarize(sup.sync_cut_um if sup else [], r_p),
+        summarize(sup.sync_all_um if sup else [], r_p),
+        list(runner.alarms),
+        runner.stop_reason,
+        runner.completed,
+        eng,
+        ctx.monitors.max_stop_error_um if ctx else 0.0,
+        ctx.x_retracted if ctx else True,
+        ctx.phase_obtained_deg if ctx else None,
+        runner.events,
+        ctx.phase_measured_deg if ctx else None,
+        runner.infeed_correction_mm,
+        tuple(ctx.homed) if ctx else (),
+        tuple(paths),
+        tuple(ctx.part_times_s) if ctx else (),
+    )
 
 
 def run_meta(

@@ -23,7 +23,6 @@ run raises :class:`~hobsync.controller.errors.ProfileError` with every problem.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -35,21 +34,20 @@ from hobsync.controller.config.plan import JobPlan
 from hobsync.controller.config.rules import job_problems
 from hobsync.controller.errors import ControllerError, DriveError, ProfileError
 from hobsync.controller.kinematics.egb import AxisScale, ElectronicGearbox
-from hobsync.controller.record.format import PHASE_CODES
 from hobsync.controller.record.recorder import Recorder
-from hobsync.controller.record.summary import summarize
-from hobsync.drivers.base import Mode
+from hobsync.drivers.base import Lifecycle, Mode
 
 from .command import commands, drives_quick_stop, write_setpoints
 from .context import RunContext
-from .coupling import Coupling, LeaderSource, SyncLimits
-from .engine import Cycle, CyclicEngine, EngineStats
+from .coupling import Coupling, CouplingState, LeaderSource, SyncLimits
+from .engine import Cycle, CyclicEngine
 from .faults import FaultSchedule, ScheduledFault
 from .faults import machine_problems as fault_machine_problems
 from .machine import MachineRuntime
 from .monitors import Alarm, Monitors
 from .motion import JERK_PER_ACCEL_PER_S, AxisMotion
-from .outcome import run_meta
+from .outcome import RunResult, run_meta, run_result
+from .records import PartRecords, record_row, start_events
 from .sensors import ToothGapSensor
 from .sequence import job_sequence
 from .stop import StopMode, drives_stop, synchronized_stop
@@ -60,7 +58,6 @@ PROGRESS_EVERY_CYCLES = 25  #: the progress callback is called this often
 #: cycles in a row with an internal error after which the run gives up (the drives then
 #: stop on their own quick-stop ramps, which keep the coupled axes together)
 MAX_FAILED_CYCLES = 50
-FLUSH_EVERY_S = 0.1  #: the record's rows reach the disk at least this often (machine time)
 #: alarms of the table's own drive after which the table cannot be trusted to follow
 TABLE_FAULTS = ("following_error", "drive_fault", "drive_event", "data_age")
 
@@ -85,6 +82,9 @@ class RunOptions:
     tooth_gap_sensor: ToothGapSensor | None = None
     #: faults to inject into the embedded simulators (``--fault``, :mod:`.faults`)
     faults: list[ScheduledFault] = field(default_factory=list)
+    #: operator prompts (manual swivel, tool change, load the next part) are confirmed as
+    #: they come; False: they wait for ``confirm`` (the controller's operator)
+    unattended: bool = True
 
 
 @dataclass
@@ -99,28 +99,6 @@ class Progress:
     time_s: float
     time_left_s: float
     sync_error_um: float
-
-
-@dataclass
-class RunResult:
-    """What a run ended with."""
-
-    record: Path | None
-    time_s: float
-    cycles: int
-    sync: dict[str, float]  #: in steady cutting: rms/p99/max in µm and arcsec
-    sync_all: dict[str, float]  #: every coupled cycle
-    alarms: list[Alarm]
-    stop_reason: str | None
-    completed: bool  #: the job ran to its end without a stop
-    engine: EngineStats
-    max_stop_error_um: float
-    x_retracted: bool
-    phase_deg: float | None  #: the tooth-gap phase obtained (store it for a re-cut)
-    events: int
-    phase_measured_deg: float | None = None  #: the phase the tooth-gap sensor measured
-    infeed_correction_mm: float = 0.0  #: dX applied to the last cut (+ = out)
-    homed: tuple[str, ...] = ()  #: axes referenced by their drive's homing mode
 
 
 class JobRunner:
@@ -152,7 +130,8 @@ class JobRunner:
         self._clock: Any = None
         self.plan = JobPlan.of(job, dry_run=self.opt.dry_run, infeed_correction_mm=self.infeed_correction_mm)
         self.ctx: RunContext | None = None  #: made once the machine is open
-        self.recorder: Recorder | None = None
+        rec_path = self.opt.record_path or Path(record_name(job))
+        self.records = PartRecords(rec_path, job.parts, self._meta, self.period_s)
         self.alarms: list[Alarm] = []
         self.finished = False
         self._supervisor: Supervisor | None = None
@@ -163,9 +142,105 @@ class JobRunner:
         self._operator_stop: str | None = None
         self._engine: CyclicEngine | None = None
         self._gen: Generator[None, None, None] | None = None
+        self._origin: tuple[int, int] | None = None  #: (deadline, cycles) the job counts from
+        self.activity: str | None = None  #: job, home, jog, stop; None: the machine holds
+        self.batch = False  #: run(): the job's end ends the run
+        self.events = 0  #: events of the run
+        #: every event of the run also goes here (the controller's event log)
+        self.event_sink: Callable[[dict[str, Any]], None] | None = None
 
     # -- setup ---------------------------------------------------------------------------
-    def _build(self, recorder: Recorder) -> RunContext:
+    @property
+    def recorder(self) -> Recorder | None:
+        """The record being written (the present part's)."""
+        return self.records.current
+
+    def attach(self, clock: Any, engine: CyclicEngine, referenced: RunContext | None = None) -> RunContext:
+        """Take over the open machine for this job: claim its drives, build the context, the
+        monitors and the coupling.  ``referenced``: the context of the job before on the
+        same open machine; its referencing (and the operator's confirmed settings) carry on."""
+        kind_problems = self.faults.kind_problems(self.rt.simulators)
+        if kind_problems:
+            raise ProfileError(kind_problems)
+        self.ctx = ctx = self._build(self.records.current)
+        self._supervisor = Supervisor(ctx)
+        self._clock = clock
+        self._engine = engine
+        ctx.part_hook = self._part_hook
+        ctx.unattended = self.opt.unattended
+        ctx.sink = self._on_event
+        if referenced is not None:
+            ctx.referenced = set(referenced.referenced)
+            ctx.limits_armed = referenced.limits_armed
+            ctx.homed = list(referenced.homed)
+            ctx.mounted_hob = referenced.mounted_hob
+            ctx.swivel_set_deg = referenced.swivel_set_deg
+            ctx.feed_override, ctx.hob_override = referenced.feed_override, referenced.hob_override
+        return ctx
+
+    def _on_event(self, entry: dict[str, Any]) -> None:
+        self.events += 1
+        if self.event_sink is not None:
+            self.event_sink(entry)
+
+    def detach(self) -> None:
+        """Give the machine back (the drives' command interfaces are released)."""
+        if self._supervisor is not None:
+            self._supervisor.close()
+        for a in self.rt.axes.values():
+            a.drive.release(self.owner)  # never raises (drivers/base.py)
+
+    def start_job(self, at: Cycle | None = None) -> None:
+        """The job's sequence becomes the activity (the first part's record opens).  ``at``:
+        the cycle of the open machine the job starts in; the job's time (records, motions)
+        then counts from it, so a job gives the same records whatever ran before it."""
+        ctx = self.ctx
+        assert ctx is not None
+        if at is not None:
+            self._origin = (at.deadline, at.n - 1)
+            ctx.t = 0.0
+        if self.records.current is None:
+            ctx.recorder = self.records.open(0)
+            self.write_start_events(ctx.recorder)
+        ctx.completed = ctx.stopping = False
+        ctx.stop_reason = None
+        self.activity = "job"
+        self._gen = job_sequence(ctx, self.opt.tooth_gap_sensor)
+
+    def start_activity(self, name: str, gen: Generator[None, None, None]) -> None:
+        """Another activity (homing, a jog) on the open machine, not recorded."""
+        self.activity = name
+        self._gen = gen
+
+    def _part_hook(self, event: str, part: int) -> None:
+        ctx = self.ctx
+        assert ctx is not None
+        if event == "begin":
+            ctx.recorder = self.records.open(part)
+        else:
+            self.close_record(completed=True)
+            ctx.recorder = None
+
+    def close_record(self, *, completed: bool, error: BaseException | None = None) -> None:
+        """Close the open part's record (if any) with the run's result."""
+        ctx = self.ctx
+        t = ctx.t if ctx else 0.0
+        n = ctx.cycle.n if ctx and ctx.cycle else 0
+        part = self.records.part
+        result = {
+            "completed": completed,
+            "stop_reason": None if completed else self.stop_reason,
+            "phase_deg": ctx.phase_obtained_deg if ctx else None,
+            "phase_measured_deg": ctx.phase_measured_deg if ctx else None,
+            "homed": list(ctx.homed) if ctx else [],
+            "cycle_time_s": ctx.part_times_s[part] if ctx and part < len(ctx.part_times_s) else None,
+            "aborted_before_start": self.recorder is not None and self.recorder.rows == 0,
+        }
+        self.records.close(t, n, result, error=error)
+        if ctx is not None:
+            ctx.recorder = None  # later events (a fault after the end) reach only the event log
+
+    def _build(self, recorder: Recorder | None) -> RunContext:
         """The run's context on the open machine: claimed drives, motions, coupling, monitors."""
         j, plan, ax = self.job, self.plan, self.rt.axes
         cyclic: dict[str, Mode] = {}
@@ -211,84 +286,22 @@ class JobRunner:
         self._operator_stop = reason
 
     def run(self, clock: Any) -> RunResult:
-        """Open the machine, run the job on ``clock`` (SimClock or WallClock), close
-        everything and finish the record, also on errors and Ctrl-C."""
-        rec_path = self.opt.record_path or Path(_slug(self.job.name or Path(self.job.file).stem))
-        flush_rows = max(1, round(FLUSH_EVERY_S / self.period_s))  # a killed run loses at most 0.1 s
-        self.recorder = rec = Recorder(rec_path, self._meta(), flush_rows=flush_rows)
-        error: BaseException | None = None
-        try:
-            try:
-                self.rt.open()
-            except DriveError as exc:
-                rec.event(0.0, 0, "fault", f"machine did not start: {exc}", axis=exc.axis, code=exc.code)
-                self.alarms.append(Alarm("drive_fault", str(exc), exc.axis, exc.code))
-                self._start_failure = f"machine did not start: {exc}"
-                raise
-            kind_problems = self.faults.kind_problems(self.rt.simulators)
-            if kind_problems:
-                raise ProfileError(kind_problems)
-            self.ctx = self._build(rec)
-            self._supervisor = Supervisor(self.ctx)
-            self._clock = clock
-            self._gen = job_sequence(self.ctx, self.opt.tooth_gap_sensor)
-            self._engine = engine = CyclicEngine(list(self.rt.buses.values()), self.period_s, clock)
-            self._start_events(rec)
-            while not self.finished:
-                try:
-                    engine.run(self.step, after=self._after_cycle)
-                except KeyboardInterrupt:
-                    if self.ctx.stopping or self.finished:
-                        raise
-                    self.request_stop("operator stop (Ctrl-C)")
-                    continue
-                except DriveError as exc:
-                    # a bus that failed in begin/end_cycle: the drives on it are faulted;
-                    # the loop goes on (the engine resumes) so that the others stop synchronized
-                    self._alarm(Alarm("drive_fault", f"bus error: {exc}", exc.axis, exc.code))
-                    if self.finished:
-                        break
-                    continue
-                except ControllerError as exc:
-                    if self._failed_cycles > MAX_FAILED_CYCLES or self.finished:
-                        raise
-                    self.internal_error("the cycle", exc)
-                    continue
-                except Exception as exc:  # a bus, a simulator or the engine itself: stop, never exit
-                    if self.finished:
-                        raise
-                    self.internal_error("the cycle", exc)
-                    continue
-                break
-        except BaseException as exc:
-            error = exc
-            raise
-        finally:
-            self._finish(error)
-        return self.result()
+        """The job as one batch on its own machine (:func:`.batch.run_batch`)."""
+        from .batch import run_batch
 
-    def _start_events(self, rec: Recorder) -> None:
-        rec.event(0.0, 0, "start", f"job {self.job.name or self.job.file}", dry_run=self.opt.dry_run)
-        if self.opt.dry_run:
-            rec.event(
-                0.0,
-                0,
-                "dry_run",
-                f"dry run: X stays {self.plan.dry_offset:.3f} mm further out, nothing is cut",
-            )
-        if self.infeed_correction_mm:
-            span = self.opt.measured_span_mm
-            rec.event(
-                0.0,
-                0,
-                "infeed_correction",
-                f"measure-and-correct: the last cut's X moves {self.infeed_correction_mm:+.4f} mm"
-                + (f" (measured span {span:g} mm)" if span is not None else ""),
-                dx_mm=self.infeed_correction_mm,
-                measured_span_mm=span,
-            )
+        return run_batch(self, clock)
 
-    def _after_cycle(self) -> None:
+    def start_failed(self, exc: DriveError) -> None:
+        """The machine did not open: the first part's record says why (no cycle ran)."""
+        rec = self.records.current or self.records.open(0)
+        rec.event(0.0, 0, "fault", f"machine did not start: {exc}", axis=exc.axis, code=exc.code)
+        self.alarms.append(Alarm("drive_fault", str(exc), exc.axis, exc.code))
+        self._start_failure = f"machine did not start: {exc}"
+
+    def write_start_events(self, rec: Recorder) -> None:
+        start_events(rec, self.job, self.plan, self.opt, self.infeed_correction_mm)
+
+    def after_cycle(self) -> None:
         self.rt.after_cycle(self.period_s)
 
     # -- the cycle -----------------------------------------------------------------------
@@ -302,7 +315,10 @@ class JobRunner:
         :data:`MAX_FAILED_CYCLES` failed cycles in a row the run ends with the error."""
         ctx = self.ctx
         sup = self._supervisor
-        assert ctx is not None and self._gen is not None and sup is not None and self._engine is not None
+        assert ctx is not None and sup is not None and self._engine is not None
+        if self._origin is not None:  # the job's own time line (start_job)
+            k, n = cycle.deadline - self._origin[0], cycle.n - self._origin[1]
+            cycle = Cycle(n, k, k * cycle.period_s, cycle.period_s, cycle.skipped)
         ctx.cycle = cycle
         dt = self.period_s
         self._cycle_failed = False
@@ -345,11 +361,14 @@ class JobRunner:
         return not self.finished
 
     def _advance_sequence(self) -> None:
-        assert self._gen is not None
+        if self._gen is None:
+            return  # no activity: every axis holds where it stands
         try:
             next(self._gen)
         except StopIteration:
-            self.finished = True
+            self._gen = None
+            self.activity = None
+            self.finished = self.batch
 
     def _command(self, t: float, dt: float) -> bool:
         ctx = self.ctx
@@ -382,22 +401,44 @@ class JobRunner:
         elif what == "the sequence":  # the stop's own generator failed: the drives stop themselves
             self._gen = drives_stop(ctx)
 
+    def alarm_from(self, exc: DriveError) -> None:
+        """A bus that failed outside the step (``begin_cycle``/``end_cycle``): an alarm."""
+        self._alarm(Alarm("drive_fault", f"bus error: {exc}", exc.axis, exc.code))
+
+    @property
+    def too_many_failures(self) -> bool:
+        """More than :data:`MAX_FAILED_CYCLES` cycles in a row failed."""
+        return self._failed_cycles > MAX_FAILED_CYCLES
+
+    def reset_after_fault(self) -> None:
+        """After a fault or an emergency stop was reset: nothing runs, the axes must be
+        referenced again (their drives may have lost position), no prompt waits."""
+        ctx = self.ctx
+        assert ctx is not None
+        # the hob may be in the part when X did not retract: the next home retracts X first
+        # (sequence.home), alone, while nothing else is powered
+        ctx.x_retracted = ctx.x_retracted and ctx.axes["X"].act >= self.plan.x_clear - 1e-3
+        ctx.limits_armed, ctx.referenced, ctx.homed = False, set(), []
+        ctx.drives_stop = ctx.stopping = ctx.held = False
+        ctx.prompt, ctx.jog = None, None
+        ctx.jog_keepalive.clear()
+        for a in ctx.axes.values():  # off (a drive still in its quick stop too), holding nothing
+            if a.drive.state is Lifecycle.ACTIVE:
+                a.drive.deactivate()
+            ctx.motion[a.letter].reset(a.act)
+        if ctx.coupling.state is not CouplingState.DISENGAGED:  # nothing turns: nothing to couple
+            ctx.coupling.locked = False
+            ctx.coupling.disengage()
+            ctx.event("disengaged", "reset: the drives are off, the coupling is released")
+        self.activity, self._gen = None, None
+        self._failed_cycles = 0
+
     def _alarm(self, al: Alarm) -> None:
-        rec, ctx = self.recorder, self.ctx
-        assert rec is not None and ctx is not None
-        cyc = ctx.cycle
+        ctx = self.ctx
+        assert ctx is not None
         self.alarms.append(al)
-        rec.event(
-            cyc.t_s if cyc else 0.0,
-            cyc.n if cyc else 0,
-            "alarm",
-            al.message,
-            axis=al.axis,
-            code=al.code,
-            alarm=al.kind,
-            during_stop=ctx.stopping,
-        )
-        if al.stop and not ctx.stopping and self._gen is not None:
+        ctx.event("alarm", al.message, axis=al.axis, code=al.code, alarm=al.kind, during_stop=ctx.stopping)
+        if al.stop and not ctx.stopping:
             self._begin_stop(al)
 
     def _begin_stop(self, al: Alarm) -> None:
@@ -410,35 +451,14 @@ class JobRunner:
         ctx.event("stop", f"synchronized stop: {ctx.stop_reason}", mode=ctx.stop_mode.value)
         if self._gen is not None:
             self._gen.close()
+        self.activity = "stop"
         self._gen = synchronized_stop(ctx)
         ctx.phase = "stop"
 
     def _record(self, cycle: Cycle) -> None:
-        ctx, rec = self.ctx, self.recorder
-        assert ctx is not None and rec is not None
-        ax = ctx.axes
-        row = [cycle.t_s]
-        for letter in ("B", "C", "X", "Y", "Z"):
-            a = ax.get(letter)
-            if a is None:
-                row += [0.0, 0.0]
-            elif letter not in ctx.referenced:
-                row += [math.nan, math.nan]  # not referenced yet: no machine position
-            else:
-                row += [a.to_units(a.cmd_counts), a.act]
-        e_um = self.sync_error_um
-        row += [e_um, e_um / ctx.monitors.um_per_table_deg() * 3600.0]
-        for letter in ("B", "C", "X", "Y", "Z"):
-            a = ax.get(letter)
-            row.append(a.act_vel if a is not None else 0.0)
-        row += [
-            PHASE_CODES[ctx.phase],
-            ctx.coupling.state.value,
-            1.0 if ctx.stopping else 0.0,
-            float(ctx.cut_index),
-            ctx.face_fraction,
-        ]
-        rec.row(row)
+        if self.recorder is not None:  # None between parts, or no job running
+            assert self.ctx is not None
+            self.recorder.row(record_row(self.ctx, cycle.t_s, self.sync_error_um))
 
     def progress(self) -> Progress:
         ctx = self.ctx
@@ -478,60 +498,13 @@ class JobRunner:
     def stop_reason(self) -> str | None:
         return self.ctx.stop_reason if self.ctx is not None else self._start_failure
 
-    def _finish(self, error: BaseException | None) -> None:
-        rec, ctx = self.recorder, self.ctx
-        t = ctx.t if ctx else 0.0
-        n = ctx.cycle.n if ctx and ctx.cycle else 0
-        try:
-            for a in self.rt.axes.values():
-                a.drive.release(self.owner)  # never raises (drivers/base.py)
-            self.rt.close()
-        except Exception as exc:
-            if rec is not None and not rec.closed:
-                rec.event(t, n, "error", f"shutdown: {exc!r}")
-            if error is None:
-                raise
-        finally:
-            if rec is not None and not rec.closed:
-                if error is not None:
-                    rec.event(t, n, "error", f"run ended by {error!r}")
-                rec.event(t, n, "end", "completed" if self.completed else f"stopped: {self.stop_reason}")
-                rec.close(
-                    {
-                        "result": {
-                            "completed": self.completed,
-                            "stop_reason": self.stop_reason,
-                            "phase_deg": ctx.phase_obtained_deg if ctx else None,
-                            "phase_measured_deg": ctx.phase_measured_deg if ctx else None,
-                            "homed": list(ctx.homed) if ctx else [],
-                            "cycles": rec.rows,
-                            "aborted_before_start": rec.rows == 0,
-                        }
-                    }
-                )
-
     def result(self) -> RunResult:
-        ctx = self.ctx
-        r_p = self.job.gear.pitch_radius_mm
-        eng = self._engine.stats if self._engine else EngineStats()
-        return RunResult(
-            self.recorder.npz_path if self.recorder else None,
-            ctx.t if ctx else 0.0,
-            eng.cycles,
-            summarize(self._supervisor.sync_cut_um if self._supervisor else [], r_p),
-            summarize(self._supervisor.sync_all_um if self._supervisor else [], r_p),
-            list(self.alarms),
-            self.stop_reason,
-            self.completed,
-            eng,
-            ctx.monitors.max_stop_error_um if ctx else 0.0,
-            ctx.x_retracted if ctx else True,
-            ctx.phase_obtained_deg if ctx else None,
-            self.recorder.events if self.recorder else 0,
-            ctx.phase_measured_deg if ctx else None,
-            self.infeed_correction_mm,
-            tuple(ctx.homed) if ctx else (),
-        )
+        return run_result(self)
+
+
+def record_name(job: Job) -> str:
+    """The default record name of a job: its name (or its file's stem) as a file name."""
+    return _slug(job.name or Path(job.file).stem)
 
 
 def _slug(text: str) -> str:
@@ -539,4 +512,4 @@ def _slug(text: str) -> str:
     return out.strip("-") or "hobsync-run"
 
 
-__all__ = ["JobRunner", "Progress", "RunOptions", "RunResult"]
+__all__ = ["JobRunner", "Progress", "RunOptions", "RunResult", "record_name"]

@@ -42,15 +42,17 @@ from __future__ import annotations
 
 from collections.abc import Generator
 from fractions import Fraction
+from pathlib import Path
 
-from hobsync.drivers.base import Mode
+from hobsync.drivers.base import Lifecycle, Mode
 
 from .context import RunContext
 from .coupling import CouplingState
 from .machine import Axis
 from .monitors import Alarm
+from .operate import feed_move, follow_hob_override, hob_speed
 from .sensors import ToothGapMeasurement, ToothGapSensor
-from .stop import hob_and_table_stop
+from .stop import hob_and_table_stop, release_and_disable
 
 #: CiA 402 statusword bits in homing mode (a driver offering Mode.HOMING reports the CiA 402
 #: statusword in Actuals.status_bits)
@@ -63,45 +65,123 @@ TIMEOUT_IN_SYNC_S = 3.0  #: inside the fine window within this after engaging
 
 
 def job_sequence(ctx: RunContext, sensor: ToothGapSensor | None) -> Generator[None, None, None]:
-    """The whole job (see the module docstring)."""
-    j, plan = ctx.job, ctx.plan
-    ax, mo = ctx.axes, ctx.motion
-    homing = yield from enable(ctx)
-    ctx.set_phase("reference")
-    yield from reference(ctx, homing)
+    """The whole job (see the module docstring): reference if not yet, the prompts, and
+    every part from approach to disengage."""
+    j = ctx.job
+    yield from home(ctx)
+    if ctx.mounted_hob != j.hob_file:
+        yield from ctx.await_prompt("tool_change", f"mount the hob {Path(j.hob_file).stem}", hob=j.hob_file)
+        ctx.mounted_hob = j.hob_file
     yield from swivel(ctx)
+    for part in range(j.parts):
+        ctx.part = part
+        if part > 0:
+            yield from ctx.await_prompt(
+                "load_part",
+                f"unload part {part}, load part {part + 1} of {j.parts}",
+                part=part + 1,
+                parts=j.parts,
+            )
+            if ctx.part_hook is not None:
+                ctx.part_hook("begin", part)
+        yield from one_part(ctx, sensor)
+        if part + 1 < j.parts and ctx.part_hook is not None:
+            ctx.part_hook("end", part)
+    ctx.cut_index = -1
+    ctx.completed = True
+    yield from release_and_disable(ctx)
+    yield  # the cycle that records the phase "done"
+    if ctx.part_hook is not None:
+        ctx.part_hook("end", j.parts - 1)
+
+
+def one_part(ctx: RunContext, sensor: ToothGapSensor | None) -> Generator[None, None, None]:
+    """One blank: shift, approach, (phase,) hob ramp, engage, the cuts, retract, hob stop,
+    disengage.  Its cycle time is kept (``ctx.part_times_s``)."""
+    j, plan, ax, mo = ctx.job, ctx.plan, ctx.axes, ctx.motion
+    t0 = ctx.t
+    part = ctx.part
+    if part > 0 and "Y" in ax and j.shift_between_parts_mm:
+        ctx.set_phase("shift")
+        y_target = j.hob_shift_mm + part * j.shift_between_parts_mm
+        mo["Y"].move_to(ctx.t, y_target)
+        ctx.event("shift", f"hob shift to Y = {y_target:.3f} mm for part {part + 1}", y_mm=y_target)
+        yield from ctx.wait_moves("Y")
     yield from approach(ctx)
     phase_deg = j.phase_deg
     if sensor is not None:
         ctx.set_phase("measure_phase")
         phase_deg = yield from measure_phase(ctx, sensor)
-    # ramp the hob, engage on the fly
     ctx.set_phase("ramp_hob")
     ctx.cut_index = 0
-    mo["B"].ramp_to(ctx.t, plan.hob_velocity(0), vmax=plan.hob_vmax_deg_per_s, amax=plan.hob_amax_deg_per_s2)
+    mo["B"].ramp_to(ctx.t, hob_speed(ctx, 0), vmax=plan.hob_vmax_deg_per_s, amax=plan.hob_amax_deg_per_s2)
     yield from ctx.wait_moves("B")
     ctx.set_phase("engage")
     yield from engage(ctx, phase_deg)
-    for part in range(j.parts):
-        ctx.part = part
-        if part > 0 and "Y" in ax and j.shift_between_parts_mm:
-            ctx.set_phase("shift")
-            y_target = mo["Y"].p + j.shift_between_parts_mm
-            mo["Y"].move_to(ctx.t, y_target)
-            ctx.event("shift", f"hob shift to Y = {y_target:.3f} mm for part {part + 1}")
-            yield from ctx.wait_moves("Y")
+    z_at = mo["Z"].p
+    for i in range(len(j.cuts)):
+        yield from cut(ctx, i, z_at)
         z_at = mo["Z"].p
-        for i in range(len(j.cuts)):
-            yield from cut(ctx, i, z_at)
-            z_at = mo["Z"].p
-        yield from retract(ctx)
-        if part + 1 < j.parts:
-            ctx.set_phase("return")
-            mo["Z"].move_to(ctx.t, plan.z_ends(0)[0])
-            yield from ctx.wait_moves("Z")
-    ctx.cut_index = -1
-    ctx.completed = True
-    yield from hob_and_table_stop(ctx, "job done")
+    yield from retract(ctx)
+    yield from hob_and_table_stop(ctx, f"part {part + 1} of {j.parts} done", disable=False)
+    ctx.part_times_s.append(ctx.t - t0)
+    ctx.event(
+        "part_done",
+        f"part {part + 1} of {j.parts}: cycle time {ctx.t - t0:.2f} s",
+        part=part + 1,
+        cycle_time_s=ctx.t - t0,
+    )
+
+
+def home(ctx: RunContext) -> Generator[None, None, None]:
+    """Enable the drives and reference the axes, unless they are referenced already (then
+    the drives are enabled in their cyclic modes)."""
+    if ctx.limits_armed:
+        yield from enable_cyclic(ctx)
+        return
+    if not ctx.x_retracted:
+        yield from retract_x_first(ctx)
+    homing = yield from enable(ctx)
+    ctx.set_phase("reference")
+    yield from reference(ctx, homing)
+
+
+def retract_x_first(ctx: RunContext) -> Generator[None, None, None]:
+    """After a reset with the hob possibly in the part (an emergency stop in the cut): X
+    alone, on its frame from before the stop, moves out to clearance while every other
+    drive stays off (the hob and the table stand in mesh: a radial retract pulls the hob's
+    teeth out of the gaps they stand in).  Then referencing goes on as usual."""
+    x = ctx.axes["X"]
+    ctx.set_phase("enable")
+    ctx.event(
+        "retract", f"the hob may be in the part: X retracts to {ctx.plan.x_clear:.3f} mm first", axis="X"
+    )
+    ctx.motion["X"].reset(x.act)
+    x.mode = ctx.cyclic_mode.get("X", x.mode)
+    x.drive.activate(x.mode)
+    yield from ctx.wait(lambda: x.drive.is_enabled, TIMEOUT_ENABLE_S, "enable X")
+    ctx.set_phase("retract")
+    ctx.motion["X"].move_to(ctx.t, max(ctx.plan.x_clear, x.act))
+    yield from ctx.wait_moves("X")
+    ctx.x_retracted = True
+    x.drive.deactivate()
+    yield
+
+
+def enable_cyclic(ctx: RunContext) -> Generator[None, None, None]:
+    """Drives of referenced axes back on, in their cyclic modes, holding where they are."""
+    ax = ctx.axes
+    ctx.set_phase("enable")
+    for a in ax.values():
+        ctx.motion[a.letter].reset(a.act)
+        if not a.drive.is_enabled:
+            if a.drive.state is Lifecycle.ACTIVE:
+                a.drive.deactivate()
+            a.mode = ctx.cyclic_mode[a.letter]
+            a.drive.activate(a.mode)
+    yield from ctx.wait(
+        lambda: all(a.drive.is_enabled for a in ax.values()), TIMEOUT_ENABLE_S, "enable every drive"
+    )
 
 
 def enable(ctx: RunContext) -> Generator[None, None, list[Axis]]:
@@ -127,8 +207,13 @@ def swivel(ctx: RunContext) -> Generator[None, None, None]:
     if "A" in ctx.axes:
         ctx.motion["A"].move_to(ctx.t, swivel_deg)
         yield from ctx.wait_moves("A")
-    else:
-        ctx.event("swivel", f"set the swivel A to {swivel_deg:.4f} deg by hand (the machine has no A axis)")
+    elif ctx.swivel_set_deg != swivel_deg:
+        yield from ctx.await_prompt(
+            "swivel",
+            f"set the swivel A to {swivel_deg:.4f} deg by hand (the machine has no A axis)",
+            A_deg=round(swivel_deg, 4),
+        )
+        ctx.swivel_set_deg = swivel_deg
 
 
 def approach(ctx: RunContext) -> Generator[None, None, None]:
@@ -136,12 +221,11 @@ def approach(ctx: RunContext) -> Generator[None, None, None]:
     ctx.set_phase("approach")
     mo = ctx.motion
     z0, _ = ctx.plan.z_ends(0)
-    mo["Z"].move_to(ctx.t, z0)
-    if "Y" in ctx.axes:
+    if "Y" in ctx.axes and ctx.part == 0:
         mo["Y"].move_to(ctx.t, ctx.job.hob_shift_mm)
+    yield from feed_move(ctx, "Z", z0, mo["Z"].vmax)
     yield from ctx.wait_moves(*(x for x in ("Z", "Y") if x in ctx.axes))
-    mo["X"].move_to(ctx.t, ctx.plan.x_clear)
-    yield from ctx.wait_moves("X")
+    yield from feed_move(ctx, "X", ctx.plan.x_clear, mo["X"].vmax)
 
 
 def retract(ctx: RunContext) -> Generator[None, None, None]:
@@ -294,32 +378,35 @@ def cut(ctx: RunContext, i: int, z_at: float) -> Generator[None, None, None]:
     if abs(z_at - z_start) > 1e-6:
         yield from retract(ctx)
         ctx.set_phase("return")
-        mo["Z"].move_to(ctx.t, z_start)
-        yield from ctx.wait_moves("Z")
-    v_hob = plan.hob_velocity(i)
+        yield from feed_move(ctx, "Z", z_start, mo["Z"].vmax)
+    v_hob = hob_speed(ctx, i)
     if abs(mo["B"].v - v_hob) > 1e-9:
         ctx.set_phase("ramp_hob")
         mo["B"].ramp_to(ctx.t, v_hob, vmax=plan.hob_vmax_deg_per_s, amax=plan.hob_amax_deg_per_s2)
         yield from ctx.wait_moves("B")
+    hob_watch = follow_hob_override(ctx, plan.hob_velocity(i))
     # infeed
     ctx.coupling.locked = True
     ctx.set_phase("infeed")
     x_depth = plan.x_depth(i)
-    mo["X"].move_to(ctx.t, plan.x_profile(x_depth, z_start))
-    yield from ctx.wait_moves("X")
+    yield from feed_move(ctx, "X", plan.x_profile(x_depth, z_start), mo["X"].vmax, each_cycle=hob_watch)
     # the axial pass, with X(Z) and Y(Z)
     ctx.set_phase("cut")
-    mo["Z"].move_to(ctx.t, z_end, vmax=plan.feed_mm_per_s(i))
     length = abs(z_end - z_start)
     mo["X"].follow(lambda: plan.x_profile(x_depth, mo["Z"].p))
     if "Y" in ax and j.diagonal_shift_per_feed:
         y0 = mo["Y"].p
         k = j.diagonal_shift_per_feed
         mo["Y"].follow(lambda: y0 + k * (mo["Z"].p - z_start))
-    while not mo["Z"].done(ctx.t):
+
+    def progress() -> None:
+        hob_watch()
         ctx.face_fraction = min(abs(mo["Z"].p - z_start) / length, 1.0)
         ctx.time_left_s = plan.time_left_s(ctx.part, i, ctx.face_fraction)
-        yield
+
+    yield from feed_move(
+        ctx, "Z", z_end, plan.feed_mm_per_s(i), per_hob_rev_of=plan.hob_velocity(i), each_cycle=progress
+    )
     ctx.face_fraction = 1.0
     mo["X"].reset(mo["X"].p)
     if "Y" in ax:

@@ -158,9 +158,9 @@ def synchronized_stop(r: StopContext) -> Generator[None, None, None]:
     yield from release_and_disable(r)
 
 
-def hob_and_table_stop(r: StopContext, reason: str) -> Generator[None, None, None]:
-    """The normal end: X is already at clearance; the hob ramps down coupled, then the
-    table is released and the drives disabled."""
+def hob_and_table_stop(r: StopContext, reason: str, *, disable: bool = True) -> Generator[None, None, None]:
+    """The normal end of a part: X is already at clearance; the hob ramps down coupled, then
+    the table is released (and, with ``disable``, the drives disabled)."""
     r.set_phase("hob_stop")
     mo, plan = r.motion, r.plan
     mo["B"].ramp_to(
@@ -173,7 +173,10 @@ def hob_and_table_stop(r: StopContext, reason: str) -> Generator[None, None, Non
     )
     r.x_retracted = x_at_clearance(r)
     r.event("end", reason)
-    yield from release_and_disable(r)
+    if disable:
+        yield from release_and_disable(r)
+    else:
+        yield from release(r)
 
 
 def x_at_clearance(r: StopContext) -> bool:
@@ -185,6 +188,18 @@ def release_and_disable(r: StopContext) -> Generator[None, None, None]:
     """Unlock and disengage the coupling (everything stands still now), hold, disable.
     The coupling is released only with X at clearance: when X could not retract (its
     drive is gone) the table stays coupled to the end of the run."""
+    yield from release(r)
+    for a in r.axes.values():
+        if a.drive.state is Lifecycle.ACTIVE:
+            a.drive.deactivate()
+    for _ in range(DISABLE_CYCLES):
+        yield
+    r.set_phase("done")
+
+
+def release(r: StopContext) -> Generator[None, None, None]:
+    """Unlock and disengage the coupling (with X at clearance only) and hold every axis
+    where it stands; the drives stay enabled."""
     r.set_phase("disengage")
     c, cm = r.axes["C"], r.motion["C"]
     if r.coupling.state is not CouplingState.DISENGAGED:
@@ -201,12 +216,6 @@ def release_and_disable(r: StopContext) -> Generator[None, None, None]:
             m.reset(m.p)
     for _ in range(SETTLE_CYCLES):
         yield
-    for a in r.axes.values():
-        if a.drive.state is Lifecycle.ACTIVE:
-            a.drive.deactivate()
-    for _ in range(DISABLE_CYCLES):
-        yield
-    r.set_phase("done")
 
 
 def drives_stop(r: StopContext) -> Generator[None, None, None]:

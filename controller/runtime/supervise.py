@@ -21,7 +21,7 @@ from hobsync.drivers.base import DriveEvent, EventKind, Lifecycle, Mode
 from .context import RunContext
 from .coupling import CouplingState
 from .engine import Cycle, EngineStats
-from .monitors import LINEAR_FOLLOWING_LIMIT_MM, Alarm
+from .monitors import Alarm
 
 MAX_ERRORS_PER_READ = 8  #: stored errors one read() may raise in a cycle before giving up
 #: drive events that stop the machine (a bus event only when it carries an error)
@@ -42,6 +42,11 @@ class Supervisor:
         self._dry_run_alarmed = False
         for a in ctx.axes.values():
             a.drive.add_listener(self._on_drive_event)
+
+    def close(self) -> None:
+        """Stop listening to the drives (the run gives the machine back)."""
+        for a in self.ctx.axes.values():
+            a.drive.remove_listener(self._on_drive_event)
 
     def _on_drive_event(self, ev: DriveEvent) -> None:
         """Drive listener (may run in a receive thread): queued for the next cycle."""
@@ -71,7 +76,7 @@ class Supervisor:
         events = self._pending_events[:]
         del self._pending_events[: len(events)]
         for ev in events:
-            self.ctx.recorder.event(cycle.t_s, cycle.n, ev.kind.value, ev.message, axis=ev.axis, code=ev.code)
+            self.ctx.event(ev.kind.value, ev.message, axis=ev.axis, code=ev.code)
             if ev.kind in ALARM_EVENTS or (ev.kind is EventKind.BUS and ev.error is not None):
                 alarms.append(Alarm("drive_event", ev.message, ev.axis, ev.code))
         return alarms
@@ -81,7 +86,7 @@ class Supervisor:
         ctx = self.ctx
         alarms = ctx.monitors.loop(stats.consecutive_overruns, cycle.skipped)
         if cycle.skipped:
-            ctx.recorder.event(cycle.t_s, cycle.n, "skip", f"{cycle.skipped} late periods skipped")
+            ctx.event("skip", f"{cycle.skipped} late periods skipped")
         alarms += self._check_following_and_limits()
         alarms += self._check_dry_run()
         if ctx.coupling.state is CouplingState.DISENGAGED:
@@ -150,5 +155,5 @@ class Supervisor:
                     "B", err * ctx.plan.k_b * mon.um_per_table_deg(), mon.coarse_um, "µm at the pitch circle"
                 )
             else:
-                out += mon.following(a.letter, err, LINEAR_FOLLOWING_LIMIT_MM, cfg.unit)
+                out += mon.following(a.letter, err, mon.following_limit, cfg.unit)
         return out

@@ -133,6 +133,7 @@ class Cia402Drive(Drive):
             velocity_feedforward=o.VELOCITY_OFFSET in self.profile.mapped("rpdo"),
             position_bits=self.profile.position_bits,
             stop_ramp=o.QUICK_STOP_DECELERATION in self.profile.mapped("rpdo"),
+            report_cycles=max((p.transmission for p in self.profile.tpdos), default=1),
         )
         self._mode_display_mapped = o.MODES_OF_OPERATION_DISPLAY in self.profile.mapped("tpdo")
         self._mode_shown: int | None = None  #: 0x6061 as of the last begin_cycle
@@ -233,8 +234,10 @@ class Cia402Drive(Drive):
         self._sp = setpoint
         if setpoint.stop_decel_counts_per_s2 is not None:
             self._stop_decel = min(max(int(setpoint.stop_decel_counts_per_s2), 0), o.UINT32_MAX)
-        if setpoint.quick_stop:
+        if setpoint.quick_stop and not self._quick_stop:
             self._quick_stop = True
+            if self.state is Lifecycle.ACTIVE:  # out in this cycle's RPDO (_coasting_target)
+                self._cw = self._next_controlword(self._cia_state)
 
     # -- lifecycle hooks -----------------------------------------------------------------
     def _on_configure(self) -> None:
@@ -513,6 +516,9 @@ class Cia402Drive(Drive):
             if sp.position_counts is not None:
                 self._target_counts = sp.position_counts
             velocity = sp.velocity_counts_per_s
+        elif self._quick_stop and self._cia_state is sm.State.OPERATION_ENABLED and self._actuals:
+            self._target_counts, velocity = _coasting_target(self._actuals, self.cycle_s)
+            active = True
         values = {
             o.CONTROLWORD: self._cw,
             o.MODES_OF_OPERATION: mode.value if mode else 0,
@@ -522,6 +528,17 @@ class Cia402Drive(Drive):
             o.QUICK_STOP_DECELERATION: self._stop_decel,
         }
         self._tx.transmit(values, self.bus.sync_seq)
+
+
+def _coasting_target(act: Actuals, cycle_s: float) -> tuple[int, int]:
+    """The CSP target and velocity offset of a quick stop's RPDOs until the drive shows
+    QUICK STOP ACTIVE: where the drive goes anyway (its actual one period on), so that
+    nothing brakes it before its own ramp (0x6085).  The quick stop's controlword goes out
+    in the RPDO of the cycle it is asked in; a stale target in that RPDO (or one cycle
+    earlier, behind a controlword still saying "enabled") made the drive brake in one or
+    two cycles and broke the ratio of an emergency stop: 10.9 mm at the pitch circle."""
+    ahead = act.position_counts + round(act.velocity_counts_per_s * cycle_s)
+    return (ahead - o.INT32_MIN) % 2**32 + o.INT32_MIN, act.velocity_counts_per_s
 
 
 def guarded(fn: Callable[..., None], store: Callable[[DriveError], None], axis: str) -> Callable[..., None]:

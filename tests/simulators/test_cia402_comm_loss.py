@@ -252,6 +252,9 @@ def test_quick_stop_and_fault_reaction_ramp_at_the_0x6085_of_the_rpdo(how: str) 
         if how == "fault":
             nb.inject("fault")
         cycles = 0
+        ramp_end: int | None = None
+        drops: list[float] = []
+        v_prev = v0
         while not nb.model.at_standstill:
             cycles += 1
             assert cycles < 200
@@ -260,7 +263,19 @@ def test_quick_stop_and_fault_reaction_ramp_at_the_0x6085_of_the_rpdo(how: str) 
             if how == "quick-stop":  # the controller asks B for its own quick stop (0x605A = 6)
                 sp["B"] = lambda _a: Setpoint(quick_stop=True)
             r.step(sp)
-        assert cycles * CYCLE_S == pytest.approx(v0 / want, abs=12 * CYCLE_S)
+            v = nb.model.velocity_counts_per_s
+            drops.append(v_prev - v)
+            v_prev = v
+            if ramp_end is None and v <= 0.01 * v0:
+                ramp_end = cycles
+        # the ramp down takes v0 / 0x6085 (the settling after it is the drive's own loop)
+        assert ramp_end is not None
+        assert ramp_end * CYCLE_S == pytest.approx(v0 / want, abs=3 * CYCLE_S)
+        if how == "quick-stop":
+            # and nothing brakes the drive harder before its ramp: the quick stop goes out in
+            # the RPDO of the cycle it is asked in, with a target where the drive goes anyway
+            # (a stale target braked 19 % of the speed away in the first cycle)
+            assert max(drops[:5]) <= want * CYCLE_S * 1.5
         assert nb.state is (State.QUICK_STOP_ACTIVE if how == "quick-stop" else State.FAULT)
 
 

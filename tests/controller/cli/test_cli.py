@@ -96,3 +96,28 @@ def test_output_folder_is_checked_before_the_run(tmp_path: Path) -> None:
     assert r.returncode == 2 and "--record" in r.stderr
     r = run("inspect", str(tmp_path / "x.npz"), "--plot", str(tmp_path / "no" / "p.png"))
     assert r.returncode == 2 and "--plot" in r.stderr
+
+
+def test_real_drives_without_a_terminal_need_yes(tmp_path: Path) -> None:
+    """`run --bus` (real drives) with no terminal to answer the prompts on, and without
+    --yes, is refused before any bus opens: exit 2, the reason, no traceback, no record."""
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "hobsync.controller",
+            "run",
+            "example-quick",
+            "--bus",
+            "virtual:nobody",
+            "--record",
+            str(tmp_path / "rec"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+    )
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "--yes" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "rec.npz").exists() and not (tmp_path / "rec.events.jsonl").exists()

@@ -66,6 +66,25 @@ def test_relative_path_reference(tmp_path: Path) -> None:
     assert job.gear.is_spur and job.clearance_mm == pytest.approx(4.5)
 
 
+def test_a_relative_path_in_an_extended_base_is_the_bases_own(tmp_path: Path) -> None:
+    """A job in another folder extends a base whose gear is "g.toml" next to the base: the
+    gear is the base's, not a file of that name next to the child (which would be wrong)."""
+    base = tmp_path / "shop"
+    base.mkdir()
+    (base / "g.toml").write_text((builtin_dir("gears") / "spur-m2-z30.toml").read_text())
+    (base / "base.toml").write_text(
+        '[job]\ngear = "g.toml"\nhob = "hob-m2-1start-rh"\nmachine = "generic-5axis-sim"\n'
+        "[[cuts]]\ndepth_mm = 4.5\nfeed_mm_per_rev = 1.0\nhob_speed_rpm = 300.0\n"
+    )
+    child = tmp_path / "mine"
+    child.mkdir()
+    helical = (builtin_dir("gears") / "helical-rh-m2-z30-b20.toml").read_text()
+    (child / "g.toml").write_text(helical)  # a decoy of the same name next to the child
+    (child / "job.toml").write_text('[job]\nextends = "../shop/base.toml"\nname = "mine"\n')
+    job = load_job(child / "job.toml")
+    assert job.gear.is_spur  # the decoy next to the child is helical
+
+
 def test_all_problems_reported_together() -> None:
     with pytest.raises(ProfileError) as info:
         check_file(HERE / "bad" / "machine-bad-axes.toml")

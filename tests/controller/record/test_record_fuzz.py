@@ -74,6 +74,9 @@ def _runtime_columns(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     out["stopping"] = np.zeros(n)
     out["cut"] = np.zeros(n)
     out["face_fraction"] = np.linspace(0.0, 1.0, n)
+    out["feed_scale"] = np.ones(n)
+    out["hob_override"] = np.ones(n)
+    out["part"] = np.ones(n)
     return {c: out[c] for c in COLUMNS}
 
 

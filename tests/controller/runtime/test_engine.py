@@ -174,3 +174,30 @@ def test_lockstep_is_entered_and_left_around_a_simulated_clock_run_only() -> Non
     wall = CyclicEngine([wall_bus], PERIOD_S, WallClock())
     wall.run(lambda c: c.n < 2)
     assert wall.lockstep_buses == 0 and ("enter", 0) not in wall_bus.calls
+
+
+def test_paced_sim_clock_is_never_ahead_of_the_wall_and_does_not_burst_after_a_lag() -> None:
+    """The service's clock on the simulators: simulated time t is not reached before t of
+    wall time has passed (a lower bound: robust on a loaded host), the simulated time stays
+    exact, and after the host fell behind by more than PACE_MAX_LAG_S the pace is
+    re-anchored instead of catching up in a burst."""
+    import time
+
+    from hobsync.controller.runtime.engine import PACE_MAX_LAG_S, PacedSimClock
+
+    clock = PacedSimClock()
+    period = 0.002
+    clock.sleep_until(0.0)
+    w0 = time.perf_counter()
+    for k in range(1, 51):
+        clock.sleep_until(k * period)
+        assert time.perf_counter() - w0 >= k * period - 1e-4
+    assert clock.now_s() == pytest.approx(50 * period, abs=1e-12)
+    time.sleep(PACE_MAX_LAG_S * 3)  # the host falls behind
+    clock.sleep_until(51 * period)  # re-anchored here
+    assert clock.lag_s < PACE_MAX_LAG_S
+    w1 = time.perf_counter()
+    for k in range(52, 72):
+        clock.sleep_until(k * period)
+    # the 20 periods after the lag took their own time again: no burst to catch up
+    assert time.perf_counter() - w1 >= 20 * period - 1e-3

@@ -50,7 +50,11 @@ def test_spur_job_completes_in_sync(run_job) -> None:
     assert ratio == pytest.approx(float(runner.plan.rel.k_b), rel=1e-5)
     assert meta["result"]["completed"] is True and meta["result"]["phase_deg"] is not None
     assert meta["swivel_deg"] == pytest.approx(runner.plan.swivel_deg)
-    assert any(e["kind"] == "swivel" for e in events)  # no A axis: the setup angle is an event
+    # no A axis: the operator sets the swivel by hand, a prompt (confirmed: unattended run)
+    swivel = [e for e in events if e["kind"] == "prompt" and e["prompt_kind"] == "swivel"]
+    assert len(swivel) == 1 and swivel[0]["values"]["A_deg"] == pytest.approx(
+        runner.plan.swivel_deg, abs=1e-4
+    )
 
 
 def test_operator_stop_mid_cut(run_job, at_cut_fraction, check_stop) -> None:

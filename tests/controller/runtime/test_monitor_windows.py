@@ -10,6 +10,7 @@ WINDOWS = {
     "sync_retract_um": 30.0,
     "max_data_age_cycles": 3,
     "max_overruns": 5,
+    "following_error_mm": 0.2,
 }
 
 
@@ -44,3 +45,10 @@ def test_sync_windows(e_um: float, cutting: bool, stopping: bool, kinds: list[st
     assert m.max_engaged_error_um == pytest.approx(e_um)
     if stopping and e_um > 10.0:
         assert m.coarse_exceeded_in_stop == 1
+
+
+def test_the_following_limit_of_the_linear_axes_is_the_profiles() -> None:
+    m = Monitors({**WINDOWS, "following_error_mm": 0.5}, pitch_radius_mm=30.0)
+    assert m.following("Z", 0.4, m.following_limit, "mm") == []
+    (al,) = m.following("Z", -0.6, m.following_limit, "mm")
+    assert al.kind == "following_error" and "beyond 0.5 mm" in al.message

@@ -63,7 +63,9 @@ def test_bus_option_runs_on_drives_it_did_not_start(tmp_path: Path, capsys) -> N
     spec = f"virtual:hil-bench-{os.getpid()}"
     params = {cfg.address: params_for(sim_axis(cfg)) for cfg in machine.axes.values()}
     with Cia402Simulator(spec, sorted(params), params=params) as bench:
-        rc, out = run_cli(["run", str(JOB), "--bus", spec, "--record", str(tmp_path / "hil")], capsys)
+        rc, out = run_cli(
+            ["run", str(JOB), "--bus", spec, "--yes", "--record", str(tmp_path / "hil")], capsys
+        )
         bench.check()
         assert all(node.sync_count > 100 for node in bench.nodes.values())  # they were driven
     assert rc == 0, out
@@ -76,7 +78,7 @@ def test_bus_without_drives_reports_and_leaves_a_readable_record(tmp_path: Path,
     any motion, ``hobsync run`` still prints the summary of the (empty) record and the
     error, and exits 1."""
     spec = f"virtual:empty-bench-{os.getpid()}"
-    rc, out = run_cli(["run", str(JOB), "--bus", spec, "--record", str(tmp_path / "none")], capsys)
+    rc, out = run_cli(["run", str(JOB), "--bus", spec, "--yes", "--record", str(tmp_path / "none")], capsys)
     assert rc == 1
     assert "0 cycles" in out and "machine did not start" in out
     assert "hobsync run: error: axis B: node 1 does not answer SDO" in out

@@ -1,0 +1,1 @@
+"""The controller service: the control API over HTTP (``hobsync serve``)."""
