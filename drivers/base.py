@@ -401,6 +401,9 @@ class SimAxis:
     quick_stop_decel_rad_s2: float  #: the drive's own quick-stop / fault-reaction ramp (0x6085)
     overrides: dict[str, Any] = field(default_factory=dict)  #: drive-model field changes (tests)
     present: bool = True  #: False: no node answers at this address (a drive that never boots)
+    #: a rotary axis's reference mark: once per axis revolution, in encoder counts (0: linear,
+    #: one home switch)
+    home_index_period_counts: int = 0
 
 
 class EmbeddedSimulator(ABC):

@@ -354,9 +354,17 @@ class DriveDynamics:
 
     def _check_home_switch(self, before: float) -> None:
         switch = self.params.home_switch_counts + self._frame_shift
-        if (before < switch) != (self._pos < switch):
-            self._homing_edge_seen = True
-            self._shift_frame(self.params.home_offset_counts - switch)
+        period = self.params.home_index_period_counts
+        if period:  # a mark every revolution of the axis: the one just crossed, if any
+            k_before = math.floor((before - switch) / period)
+            k_now = math.floor((self._pos - switch) / period)
+            if k_before == k_now:
+                return
+            switch += max(k_before, k_now) * period
+        elif (before < switch) == (self._pos < switch):
+            return
+        self._homing_edge_seen = True
+        self._shift_frame(self.params.home_offset_counts - switch)
 
     def _supervise(self, h_ns: int) -> None:
         if self._mode != "csp" or self._fault or self._hold is not None:

@@ -40,8 +40,9 @@ Modes (``set_mode``), CiA 402 names in brackets:
 * ``"csv"`` (9): the velocity target is the velocity-loop command (clamped to the limit).
 * ``"pv"`` (3): the velocity command ramps to the target at ``profile_accel_rad_s2``.
 * ``"homing"`` (6): after :meth:`DriveModel.start_homing`, moves at ``homing_speed_rad_s``
-  towards the home switch; on the switch edge the position is set so that the switch is
-  at ``home_offset_counts``; then it stops (profile acceleration) and reports
+  towards the home switch (a rotary axis with ``home_index_period_counts``: forward to the
+  next of its once-per-revolution marks); on the switch edge the position is set so that
+  the switch is at ``home_offset_counts``; then it stops (profile acceleration) and reports
   ``homing_attained``.
 * ``"quick_stop"``: decelerates at ``quick_stop_decel_rad_s2`` to zero, then holds the
   position.  :meth:`DriveModel.quick_stop` enters it.
@@ -262,7 +263,8 @@ class DriveModel(DriveDynamics):
         self._homing_edge_seen = False
         self._hold = None
         switch = self.params.home_switch_counts + self._frame_shift
-        sign = 1.0 if self._pos < switch else -1.0
+        # towards the one switch; forward to the next mark of a rotary axis
+        sign = 1.0 if self.params.home_index_period_counts or self._pos < switch else -1.0
         self._v_target = sign * self.params.homing_speed_rad_s
 
     @property
@@ -463,5 +465,6 @@ def params_for(axis: SimAxis) -> DriveModelParams:
         counts_per_rev=axis.counts_per_rev,
         velocity_limit_rad_s=max(preset.velocity_limit_rad_s, axis.velocity_limit_rad_s),
         quick_stop_decel_rad_s2=axis.quick_stop_decel_rad_s2,
+        home_index_period_counts=axis.home_index_period_counts,
     )
     return params.replace(**axis.overrides) if axis.overrides else params

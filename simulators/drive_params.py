@@ -40,6 +40,10 @@ class DriveModelParams:
     home_switch_counts: int = 1 << 18  #: home switch position, in the power-on encoder frame
     homing_speed_rad_s: float = 20.0  #: homing search speed (0x6099), magnitude
     home_offset_counts: int = 0  #: position assigned to the home switch edge (0x607C)
+    #: 0: one home switch (a linear axis).  > 0: the switch repeats every this many counts (a
+    #: rotary axis's reference mark, once per revolution of the axis); the search then runs
+    #: forward to the next mark, within one revolution from wherever the axis stands
+    home_index_period_counts: int = 0
     fault_reaction: str = "ramp"  #: "ramp" (quick-stop ramp, then disable) or "coast"
 
     def __post_init__(self) -> None:
@@ -86,6 +90,9 @@ class DriveModelParams:
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool)):
                 out.append(f"{name}: must be an integer, is {value!r}")
+        period = self.home_index_period_counts
+        if not (isinstance(period, int) and not isinstance(period, bool) and period >= 0):
+            out.append(f"home_index_period_counts: must be an integer >= 0, is {period!r}")
         if self.fault_reaction not in FAULT_REACTIONS:
             out.append(
                 f"fault_reaction: must be one of {', '.join(FAULT_REACTIONS)}, is {self.fault_reaction!r}"

@@ -11,6 +11,7 @@ command        what                                       module
 ``replay``     summary and plots of a run record          :mod:`.replay`
 ``inspect``    virtual gear inspection of a record        :mod:`.inspect`
 ``serve``      the control API over HTTP                  :mod:`.serve`
+``schema``     the JSON Schema of a profile kind          :mod:`.schema`
 =============  =========================================  ================================
 
 Exit codes (:mod:`.common`): 0 success, 1 a run that ended in a fault, 2 bad input.  User
@@ -25,10 +26,10 @@ from collections.abc import Sequence
 
 from hobsync.controller.errors import KinematicsError, ProfileError, UsageError
 
-from . import busload, check, inspect, replay, run, serve, setup
+from . import busload, check, inspect, replay, run, schema, serve, setup
 from .common import EXIT_BAD_INPUT, EXIT_INTERRUPTED
 
-COMMAND_MODULES = (setup, check, busload, run, serve, replay, inspect)
+COMMAND_MODULES = (setup, check, busload, run, serve, replay, inspect, schema)
 
 
 def build_parser() -> argparse.ArgumentParser:

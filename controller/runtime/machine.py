@@ -85,6 +85,8 @@ def sim_axis(cfg: AxisConfig, overrides: dict[str, Any] | None = None, present: 
         quick_stop_decel_rad_s2=cfg.max_accel_units_per_s2 * k,
         overrides=dict(overrides or {}),
         present=present,
+        # a rotary axis homes to the next mark of its revolution, not back over every turn
+        home_index_period_counts=round(cfg.counts_per_unit) if cfg.rotary else 0,
     )
 
 

@@ -60,7 +60,9 @@ SW_TARGET_REACHED = 1 << 10
 SW_HOMING_ATTAINED = 1 << 12
 SW_HOMING_ERROR = 1 << 13
 TIMEOUT_ENABLE_S = 2.0  #: all drives OPERATION ENABLED within this (simulated) time
-TIMEOUT_HOMING_S = 10.0  #: every homing search attained within this
+#: every homing search attained within this: a table's reference search may take up to one
+#: table revolution (the built-in 1:90 table at its 10 rad/s motor search speed: 57 s)
+TIMEOUT_HOMING_S = 90.0
 TIMEOUT_IN_SYNC_S = 3.0  #: inside the fine window within this after engaging
 
 

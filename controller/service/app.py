@@ -161,6 +161,14 @@ def _reading_routes(app: FastAPI, ctl: MachineController, jobs_dir: Path | None)
     def jobs() -> dict[str, Any]:
         return {"jobs": job_list(jobs_dir), "loaded": _loaded(ctl)}
 
+    @app.get("/api/schema/{kind}")
+    def profile_schema(kind: str) -> Any:
+        from hobsync.controller.config.schema import KINDS, schema
+
+        if kind not in KINDS:
+            return _error(404, f"no schema {kind!r} (kinds: {', '.join(KINDS)})")
+        return schema(kind)
+
     @app.get("/api/records")
     def records() -> dict[str, Any]:
         return {"records": record_list(ctl.record_dir)}

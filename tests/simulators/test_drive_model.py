@@ -486,6 +486,35 @@ def test_homing_sets_position_at_switch_edge(switch_counts: int) -> None:
     assert overtravel == pytest.approx(stop_counts, rel=0.1)
 
 
+@pytest.mark.parametrize("direction", [1, -1])
+def test_a_rotary_axis_homes_to_the_next_mark_of_its_revolution(direction: int) -> None:
+    """A rotary axis (a mark once per axis revolution) that turned many revolutions either
+    way homes forward to the next mark, within one revolution, not back over every turn;
+    the mark it stops on is then ``home_offset_counts``."""
+    period = 4 * (1 << 20)  # one axis revolution: 4 motor revolutions of 2^20 counts
+    p = DriveModelParams.hob_spindle().replace(home_index_period_counts=period, home_offset_counts=0)
+    m = _spin_up(p, direction * 0.5 * p.velocity_limit_rad_s)
+    for _ in range(int(2.0 / CYCLE_S)):
+        m.step(CYCLE_S)
+    assert abs(m.position_unwrapped_counts) > 10 * period  # many turns from power-on
+    m.set_mode("homing")
+    m.start_homing()
+    travelled = 0.0
+    for _ in range(int(30.0 / CYCLE_S)):
+        before = m.position_exact_counts
+        m.step(CYCLE_S)
+        step = m.position_exact_counts - before
+        if abs(step) < period / 2:  # not the re-reference jump
+            travelled += step
+        if m.homing_attained:
+            break
+    assert m.homing_attained and m.at_standstill
+    # forward (after braking from a reverse spin, the braking distance back is added)
+    stop = (0.5 * p.velocity_limit_rad_s) ** 2 / (2 * p.profile_accel_rad_s2) * counts_per_rad(p)
+    assert travelled < period + (2 * stop if direction < 0 else stop) + 1e5
+    assert abs(m.position_unwrapped_counts) < period  # referenced to the mark (offset 0)
+
+
 def test_homing_requested_before_enable_starts_on_enable() -> None:
     p = DriveModelParams.linear_axis()
     m = DriveModel(p)

@@ -50,7 +50,8 @@ def test_estop_in_the_cut_then_reset_then_home_retracts_x_first(tmp_path: Path) 
     """Emergency stop mid-pass: every drive stops on its own quick-stop ramp and the ramps
     keep hob and table together; the state latches estop and every command but reset is
     refused; reset brings idle (the drives off, referencing lost); the next home first
-    retracts X alone (the hob may be in the part), then references."""
+    retracts X alone (the hob may be in the part), then references (the rotary axes to the
+    next mark of their revolution) and the machine is ready."""
     seen: dict[str, object] = {"enabled_in_retract": set()}
 
     def in_estop(c) -> None:
@@ -72,7 +73,9 @@ def test_estop_in_the_cut_then_reset_then_home_retracts_x_first(tmp_path: Path) 
 
     def referencing(c) -> None:
         seen["x_after"] = c.rt.axes["X"].act
-        c.stop()
+
+    def homed(c) -> bool:
+        return c.state is State.READY and c.runner.activity is None
 
     run = operate(
         JOB,
@@ -82,6 +85,7 @@ def test_estop_in_the_cut_then_reset_then_home_retracts_x_first(tmp_path: Path) 
             (lambda c: c.state is State.ESTOP and c.runner.activity is None, in_estop),
             (state_is("idle"), idle_after_reset),
             (retracting, referencing),
+            (homed, lambda c: seen.setdefault("homed_at", c.machine_time_s)),
         ],
     )
     ctl = run.ctl
@@ -103,6 +107,7 @@ def test_estop_in_the_cut_then_reset_then_home_retracts_x_first(tmp_path: Path) 
     assert np.abs(arrays["sync_error_um"][after]).max() < 5.0
     assert (arrays["coupling"][after] == COUPLING_STATES.index("engaged")).all()
     assert ctl.last_result["stop_reason"] == "emergency stop"
+    assert ctl.state is State.READY and ctl.runner.ctx.limits_armed  # referenced again
 
 
 def test_stop_in_a_hold_is_the_synchronized_stop_and_leaves_ready(tmp_path: Path) -> None:

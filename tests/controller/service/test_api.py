@@ -79,6 +79,22 @@ def test_jobs_lists_built_in_and_local(svc) -> None:
     assert ("example-quick", True) in names and ("loop3", False) in names
 
 
+def test_the_profile_schemas_are_served(svc) -> None:
+    """GET /api/schema/{kind}: the same JSON Schema as ``hobsync schema KIND``; it accepts a
+    shipped gear profile with the stock validator."""
+    import jsonschema
+
+    from hobsync.controller.config.collector import read_toml
+    from hobsync.controller.config.profiles import builtin_dir
+    from hobsync.controller.config.schema import schema
+
+    r = svc.get("/api/schema/gear")
+    assert r.status_code == 200 and r.json() == schema("gear")
+    jsonschema.Draft202012Validator(r.json()).validate(read_toml(builtin_dir("gears") / "spur-m2-z30.toml"))
+    r = svc.get("/api/schema/nope")
+    assert r.status_code == 404 and "kinds: gear, hob, machine, job" in r.json()["error"]
+
+
 def test_illegal_commands_are_409_with_the_reason(svc) -> None:
     for path in ("/api/cycle/hold", "/api/cycle/resume", "/api/reset", "/api/home", "/api/cycle/start"):
         r = svc.post(path)

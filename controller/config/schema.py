@@ -1,0 +1,267 @@
+"""JSON Schema (draft 2020-12) of the gear, hob, machine and job profiles, generated from
+the declared keys of :mod:`hobsync.controller.config.keys`: the same source of truth as
+the validation and the README key tables (:mod:`hobsync.controller.config.describe`).
+
+What a schema checks, per key: the JSON type, the choices (``enum``), the bounds of a
+:class:`~hobsync.controller.config.collector.Range` (``minimum`` / ``exclusiveMinimum``
+...), the allowed values of a :class:`~hobsync.controller.config.collector.Values`; per
+table: the required keys and no unknown key (``additionalProperties: false``).  A rule
+class it cannot express is *not* pretended: the key's description says hobsync checks it.
+
+A profile that ``extends`` another is checked as written: its values and keys, but not
+the required keys (the merged profile has them, which only hobsync can see).  Arrays of
+tables (``[[cuts]]``) replace the base's, so their items are always complete.
+
+Everything that needs more than one key, another file or the machine stays in hobsync
+(``hobsync check``); each schema names those rules in its top-level ``description``.
+
+``hobsync schema KIND`` prints one (:mod:`hobsync.controller.cli.schema`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from .collector import Key, Range, Rule, Values
+from .keys import (
+    AXIS_KEYS,
+    BUS_KEYS,
+    CROWNING_KEYS,
+    CUT_KEYS,
+    DIAGONAL_KEYS,
+    GEAR_KEYS,
+    HOB_KEYS,
+    JOB_KEYS,
+    MACHINE_KEYS,
+    MONITOR_KEYS,
+    OVERRIDE_KEYS,
+    TAPER_KEYS,
+)
+from .model import AXIS_LETTERS, REQUIRED_AXES, ROTARY_AXES
+
+DIALECT = "https://json-schema.org/draft/2020-12/schema"
+BASE_ID = "https://hobsync.invalid/schema/"
+KINDS = ("gear", "hob", "machine", "job")
+
+_TYPES: dict[str, dict[str, Any]] = {
+    "int": {"type": "integer"},
+    "float": {"type": "number"},
+    "str": {"type": "string"},
+    "bool": {"type": "boolean"},
+    "int_pair": {
+        "type": "array",
+        "items": {"type": "integer", "minimum": 1},
+        "minItems": 2,
+        "maxItems": 2,
+    },
+    "table": {"type": "object"},
+    "str_list": {"type": "array", "items": {"type": "string"}},
+}
+
+#: what every kind leaves to hobsync: the limits of JSON and of JSON Schema
+_COMMON_SERVER_SIDE = (
+    "extends: the base profile (a built-in name or a path relative to this file) is "
+    "found, reference cycles are refused and the merged profile is checked; a table with "
+    "extends need not repeat the required keys here",
+    "finite numbers: hobsync refuses TOML's nan and inf; JSON has neither, and JSON "
+    "Schema bounds refuse inf but not nan",
+    "integers: hobsync refuses a TOML float with a zero fraction (30.0) for an integer key; "
+    "JSON Schema's integer type accepts it",
+)
+
+#: the rules of each kind that only hobsync checks (cross-key, references, the machine)
+SERVER_SIDE: dict[str, tuple[str, ...]] = {
+    "gear": (
+        "gear.helix_angle_deg must be >= 0 (the hand is gear.hand)",
+        "gear.root_diameter_mm must be in (0, tip diameter), with the tip and root "
+        "diameters defaulted from module, teeth, helix angle and profile shift",
+    ),
+    "hob": (
+        "hob.outside_diameter_mm must be larger than hob.pitch_diameter_mm",
+        "starts x module / pitch diameter must be in (0, 1): a real lead angle",
+        "hob.lead_angle_deg, if given, must agree with asin(starts x module / pitch "
+        "diameter) within 1 arcmin",
+    ),
+    "machine": (
+        "axes.L.bus must name a [buses.NAME] table (reference)",
+        "axes.L.drive must resolve to a drive profile (a built-in name or a relative path), "
+        "which its protocol's loader validates (reference)",
+        "axes.L.min_position must be below axes.L.max_position",
+        "monitor: sync_fine_um < sync_coarse_um < sync_retract_um",
+        "machine rules (rules.machine_problems): every bus names an installed driver that "
+        "accepts its spec and, with simulate, has a simulator; every address is one of its "
+        "protocol; every drive profile is of the bus's protocol, offers a cyclic mode and "
+        "supports cycle_ms",
+        "axis rules (rules.axis_problems): encoder resolution per revolution or mm, "
+        "max_speed within the drives' INT32 velocities, a rotary axis turns less than "
+        "90 deg per cycle",
+    ),
+    "job": (
+        "job.gear, job.hob and job.machine must resolve (a built-in name or a relative "
+        "path) and each must be a valid profile of its kind (reference)",
+        "the merged job (with extends) needs at least one [[cuts]] table",
+        "the mesh: the hob must fit the gear (hobbing relation, normal base pitches)",
+        "cuts[i].depth_mm at most 1.5 x the tooth depth; cuts must not get shallower",
+        "job-vs-machine rules (rules.job_problems): the blank, crowning and taper, the hob "
+        "shift within the hob's length, the pass time, speeds and feeds within the axes' "
+        "max_speed, the travel of every axis within its soft limits, a Y axis for a shift "
+        "or diagonal hobbing",
+    ),
+}
+
+
+def rule_schema(rule: Rule) -> tuple[dict[str, Any], str]:
+    """The JSON Schema keywords of ``rule`` and a note for the description: empty when the
+    keywords say it all, else what hobsync checks beyond them."""
+    if isinstance(rule, Range):
+        out: dict[str, Any] = {}
+        if rule.lo is not None:
+            out["exclusiveMinimum" if rule.lo_open else "minimum"] = rule.lo
+        if rule.hi is not None:
+            out["exclusiveMaximum" if rule.hi_open else "maximum"] = rule.hi
+        return out, rule.note
+    if isinstance(rule, Values):
+        return {"enum": list(rule.allowed)}, ""
+    return {}, f"checked by hobsync only, not by this schema: must be {rule.describe()}"
+
+
+def key_schema(name: str, spec: Key) -> dict[str, Any]:
+    """One key: title (with the unit), description (the doc), type, choices, bounds, default."""
+    keywords, note = rule_schema(spec.rule) if spec.rule is not None else ({}, "")
+    notes = [n for n in (spec.doc, note) if n]
+    out: dict[str, Any] = {"title": f"{name} ({spec.unit})" if spec.unit else name}
+    if notes:
+        out["description"] = "; ".join(notes)
+    out.update(_TYPES[spec.kind])
+    if spec.choices is not None:
+        out["enum"] = list(spec.choices)
+    out.update(keywords)
+    if not spec.required and spec.default is not None:
+        out["default"] = spec.default
+    return out
+
+
+def table_schema(keys: Mapping[str, Key], *, complete: bool = True) -> dict[str, Any]:
+    """A table of declared keys; ``complete=False``: a table of a profile that extends
+    another (no required keys: the merge may supply them)."""
+    out: dict[str, Any] = {
+        "type": "object",
+        "properties": {name: key_schema(name, spec) for name, spec in keys.items()},
+        "additionalProperties": False,
+    }
+    required = [name for name, spec in keys.items() if spec.required]
+    if complete and required:
+        out["required"] = required
+    return out
+
+
+def _axis_schema(letter: str, complete: bool) -> dict[str, Any]:
+    """One ``[axes.L]`` table: the declared keys, the kind its letter has, the lead only
+    (and always) on a linear axis."""
+    out = table_schema(AXIS_KEYS, complete=complete)
+    props = out["properties"]
+    rotary = letter in ROTARY_AXES
+    props["kind"] = {**props["kind"], "const": "rotary" if rotary else "linear"}
+    if rotary:
+        props["lead_mm"] = {"not": {}, "description": "only linear axes have a lead"}
+    elif complete:
+        out["required"] = [*out["required"], "lead_mm"]
+    return out
+
+
+def _document(tables: Mapping[str, dict[str, Any]], required: list[str]) -> dict[str, Any]:
+    """A whole profile: its top-level tables, the required ones, no other table."""
+    return {
+        "type": "object",
+        "properties": dict(tables),
+        "required": required,
+        "additionalProperties": False,
+    }
+
+
+def _gear_or_hob(table: str, keys: Mapping[str, Key], complete: bool) -> dict[str, Any]:
+    return _document({table: table_schema(keys, complete=complete)}, [table])
+
+
+def _machine(complete: bool) -> dict[str, Any]:
+    buses: dict[str, Any] = {
+        "type": "object",
+        "description": "[buses.NAME]: any name; the axes refer to it",
+        "additionalProperties": table_schema(BUS_KEYS, complete=complete),
+    }
+    axes: dict[str, Any] = {
+        "type": "object",
+        "description": f"[axes.L]: L one of {', '.join(AXIS_LETTERS)}; "
+        f"{', '.join(ROTARY_AXES)} rotary, the others linear",
+        "properties": {letter: _axis_schema(letter, complete) for letter in AXIS_LETTERS},
+        "additionalProperties": False,
+    }
+    if complete:
+        buses["minProperties"] = 1
+        axes["required"] = list(REQUIRED_AXES)
+    tables = {
+        "machine": table_schema(MACHINE_KEYS, complete=complete),
+        "buses": buses,
+        "axes": axes,
+        "monitor": table_schema(MONITOR_KEYS, complete=complete),
+        "overrides": table_schema(OVERRIDE_KEYS, complete=complete),
+    }
+    required = ["machine", "buses", "axes"] if complete else ["machine"]
+    return _document(tables, required)
+
+
+def _job(complete: bool) -> dict[str, Any]:
+    tables = {
+        "job": table_schema(JOB_KEYS, complete=complete),
+        # an array replaces the base's: its tables are complete also in a profile that extends
+        "cuts": {"type": "array", "minItems": 1, "items": table_schema(CUT_KEYS)},
+        "crowning": table_schema(CROWNING_KEYS, complete=complete),
+        "taper": table_schema(TAPER_KEYS, complete=complete),
+        "diagonal": table_schema(DIAGONAL_KEYS, complete=complete),
+    }
+    required = ["job", "cuts"] if complete else ["job"]
+    return _document(tables, required)
+
+
+def _variants(kind: str, complete: bool) -> dict[str, Any]:
+    if kind == "gear":
+        return _gear_or_hob("gear", GEAR_KEYS, complete)
+    if kind == "hob":
+        return _gear_or_hob("hob", HOB_KEYS, complete)
+    if kind == "machine":
+        return _machine(complete)
+    return _job(complete)
+
+
+def description(kind: str) -> str:
+    """The top-level description: what the schema is, and every rule left to hobsync."""
+    rules = [*SERVER_SIDE[kind], *_COMMON_SERVER_SIDE]
+    lines = [
+        f"A hobsync {kind} profile (TOML), generated from hobsync.controller.config.keys. "
+        "Checked here: types, choices, bounds, required keys, no unknown key or table. "
+        "Checked only by hobsync (hobsync check), not by this schema:",
+        *(f"- {r}" for r in rules),
+    ]
+    return "\n".join(lines)
+
+
+def schema(kind: str) -> dict[str, Any]:
+    """The JSON Schema 2020-12 of a ``gear``, ``hob``, ``machine`` or ``job`` profile."""
+    if kind not in KINDS:
+        raise ValueError(f"unknown profile kind {kind!r} (known: {', '.join(KINDS)})")
+    return {
+        "$schema": DIALECT,
+        "$id": f"{BASE_ID}{kind}.json",
+        "title": f"hobsync {kind} profile",
+        "description": description(kind),
+        "type": "object",
+        # a profile that extends another is checked as written, without its required keys
+        "if": {"properties": {kind: {"required": ["extends"]}}, "required": [kind]},
+        "then": {"$ref": "#/$defs/extending"},
+        "else": {"$ref": "#/$defs/complete"},
+        "$defs": {"complete": _variants(kind, True), "extending": _variants(kind, False)},
+    }
+
+
+__all__ = ["DIALECT", "KINDS", "SERVER_SIDE", "key_schema", "rule_schema", "schema", "table_schema"]
