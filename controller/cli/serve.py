@@ -28,6 +28,13 @@ def register(sub: Any) -> None:
     )
     s.add_argument("--records", default=".", metavar="DIR", help="where the records go (default: here)")
     s.add_argument("--jobs", default="jobs", metavar="DIR", help="local jobs folder (default: ./jobs)")
+    s.add_argument(
+        "--profiles",
+        default="hobsync-profiles",
+        metavar="DIR",
+        help="local profile folder the profile API writes (gears/, hobs/, machines/, jobs/; "
+        "default: ./hobsync-profiles)",
+    )
     s.add_argument("--bus", metavar="SPEC", help="replace every bus spec (real drives / HIL bench)")
     s.add_argument("--realtime", action="store_true", help="the wall clock also on simulated drives")
     s.set_defaults(handler=cmd_serve)
@@ -43,6 +50,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             token_file=args.token_file,
             record_dir=Path(args.records),
             jobs_dir=Path(args.jobs),
+            profiles_dir=Path(args.profiles),
             bus=args.bus,
             realtime=args.realtime,
             announce=lambda line: print(line, flush=True),

@@ -37,6 +37,8 @@ from hobsync.controller.control.state import BadCommand, CommandRefused
 from hobsync.controller.errors import HobsyncError
 
 from .catalog import job_list, record_detail, record_list
+from .profile_routes import profile_routes
+from .profile_store import ProfileStore
 
 SSE_STATUS_EVERY_S = 0.05  #: the status snapshot goes out on the stream at 20 Hz
 SSE_PING_S = 15.0  #: a comment line keeps idle proxies from closing the stream
@@ -99,12 +101,22 @@ def _error(status: int, message: str, **fields: Any) -> JSONResponse:
     return JSONResponse({"error": message, **fields}, status_code=status)
 
 
-def make_app(ctl: MachineController, *, token: str | None = None, jobs_dir: Path | None = None) -> FastAPI:
+def make_app(
+    ctl: MachineController,
+    *,
+    token: str | None = None,
+    jobs_dir: Path | None = None,
+    profiles_dir: Path | None = None,
+) -> FastAPI:
     """The application serving ``ctl``; with ``token`` every request needs it."""
     app = FastAPI(title="hobsync", version="1", docs_url="/api/docs", openapi_url="/api/openapi.json")
+    store = ProfileStore(profiles_dir or Path("hobsync-profiles"))
+    # local jobs: the --jobs folder, then the profile folder's jobs/ (the profile API's)
+    job_dirs = [d for d in (jobs_dir, store.root / "jobs") if d is not None]
     _guard(app, ctl, token)
-    _reading_routes(app, ctl, jobs_dir)
-    _command_routes(app, ctl, jobs_dir)
+    _reading_routes(app, ctl, job_dirs)
+    _command_routes(app, ctl, job_dirs)
+    profile_routes(app, store)
     return app
 
 
@@ -135,7 +147,7 @@ def _guard(app: FastAPI, ctl: MachineController, token: str | None) -> None:
         return _error(409, str(exc), state=ctl.state.value)
 
 
-def _reading_routes(app: FastAPI, ctl: MachineController, jobs_dir: Path | None) -> None:
+def _reading_routes(app: FastAPI, ctl: MachineController, job_dirs: list[Path]) -> None:
     @app.get("/api/status")
     async def status() -> Response:
         # the snapshot's JSON, made once per snapshot; async: no thread hop per read
@@ -159,7 +171,7 @@ def _reading_routes(app: FastAPI, ctl: MachineController, jobs_dir: Path | None)
 
     @app.get("/api/jobs")
     def jobs() -> dict[str, Any]:
-        return {"jobs": job_list(jobs_dir), "loaded": _loaded(ctl)}
+        return {"jobs": job_list(job_dirs), "loaded": _loaded(ctl)}
 
     @app.get("/api/schema/{kind}")
     def profile_schema(kind: str) -> Any:
@@ -181,13 +193,13 @@ def _reading_routes(app: FastAPI, ctl: MachineController, jobs_dir: Path | None)
         return detail
 
 
-def _command_routes(app: FastAPI, ctl: MachineController, jobs_dir: Path | None) -> None:
+def _command_routes(app: FastAPI, ctl: MachineController, job_dirs: list[Path]) -> None:
     def done(**extra: Any) -> dict[str, Any]:
         return {"ok": True, "state": ctl.state.value, **extra}
 
     @app.post("/api/job")
     def load(body: JobBody) -> Any:
-        problems = ctl.load(_job_ref(body.job, jobs_dir))
+        problems = ctl.load(_job_ref(body.job, job_dirs))
         if problems:
             return JSONResponse(
                 {"problems": [{"file": p.file, "key": p.key, "rule": p.rule} for p in problems]},
@@ -263,9 +275,11 @@ def _loaded(ctl: MachineController) -> str | None:
     return (job.name or job.file) if job is not None else None
 
 
-def _job_ref(ref: str, jobs_dir: Path | None) -> str:
-    """A job name of the local jobs folder to its path; anything else as given (a path or
-    a built-in name)."""
-    if jobs_dir is not None and "/" not in ref and (jobs_dir / f"{ref}.toml").is_file():
-        return str(jobs_dir / f"{ref}.toml")
+def _job_ref(ref: str, job_dirs: list[Path]) -> str:
+    """A job name of a local jobs folder to its path (the first folder that has it);
+    anything else as given (a path or a built-in name)."""
+    if "/" not in ref:
+        for d in job_dirs:
+            if (d / f"{ref}.toml").is_file():
+                return str(d / f"{ref}.toml")
     return ref

@@ -1,7 +1,7 @@
 """What the service lists: the jobs it can load and the records it wrote.
 
 * Jobs: the built-in ones (``profiles/jobs``) and the local ones (``*.toml`` in the jobs
-  folder, ``hobsync serve --jobs DIR``).
+  folder, ``hobsync serve --jobs DIR``, and in the profile folder's ``jobs/``, ``--profiles``).
 * Records: every ``NAME.npz`` in the record folder; a record that is still being written
   (only ``NAME.npz.part``) is listed as ``open``.  The detail of one record is its result,
   the sync-error summary (:func:`hobsync.controller.record.summary.summarize_record`) and,
@@ -23,10 +23,11 @@ from hobsync.controller.errors import HobsyncError
 NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 
 
-def job_list(jobs_dir: Path | None) -> list[dict[str, str]]:
+def job_list(job_dirs: list[Path]) -> list[dict[str, str]]:
     out = [{"name": n, "source": "built-in"} for n in builtin_profiles()["jobs"]]
-    if jobs_dir is not None and jobs_dir.is_dir():
-        out += [{"name": p.stem, "source": str(p)} for p in sorted(jobs_dir.glob("*.toml"))]
+    for d in job_dirs:
+        if d.is_dir():
+            out += [{"name": p.stem, "source": str(p)} for p in sorted(d.glob("*.toml"))]
     return out
 
 

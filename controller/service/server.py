@@ -94,6 +94,7 @@ def serve(
     token_file: str | None = None,
     record_dir: Path = Path("."),
     jobs_dir: Path | None = None,
+    profiles_dir: Path | None = None,
     bus: str | None = None,
     realtime: bool = False,
     announce: Callable[[str], None] = print,
@@ -131,7 +132,7 @@ def serve(
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     ctl.start_thread()
     try:
-        app = make_app(ctl, token=token, jobs_dir=jobs_dir)
+        app = make_app(ctl, token=token, jobs_dir=jobs_dir, profiles_dir=profiles_dir)
         config = uvicorn.Config(
             app,
             log_level="warning",
