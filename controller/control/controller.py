@@ -31,6 +31,7 @@ import itertools
 import json
 import math
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
@@ -56,6 +57,8 @@ SETTLE_QUIET_S = 0.2  #: open(): the drives are settled after this long without 
 TIMEOUT_SETTLE_S = 5.0  #: open(): at most this long
 PUBLISH_EVERY_CYCLES = 5  #: the status snapshot is rebuilt this often (10 ms at 2 ms cycles)
 Command = tuple[str, Callable[[Cycle], None]]
+#: the states in which shutdown() stops the machine first (and a ready machine that jogs)
+MOVING = (State.HOMING, State.RUNNING, State.HOLD, State.AWAITING, State.STOPPING)
 
 
 class MachineController:
@@ -164,15 +167,16 @@ class MachineController:
     def shutdown(self, timeout_s: float) -> None:
         """Stop a machine that moves (the synchronized stop and retract, waited for at most
         ``timeout_s`` of wall time), then :meth:`close`."""
-        import time
-
-        moving = (State.HOMING, State.RUNNING, State.HOLD, State.AWAITING, State.STOPPING)
-        if self._thread is not None and self._thread.is_alive() and self.state in moving:
-            if self.runner is not None and self.state is not State.STOPPING:
-                self.runner.request_stop("operator stop (the service shuts down)")
+        r = self.runner
+        still_moving = lambda: self.state in MOVING or (r is not None and r.activity == "jog")  # noqa: E731
+        if self._thread is not None and self._thread.is_alive() and still_moving():
+            if r is not None and r.activity == "jog":
+                self.stop()  # the jogs brake on their ramps
+            elif r is not None and self.state is not State.STOPPING:
+                r.request_stop("operator stop (the service shuts down)")
             t_end = time.monotonic() + timeout_s
             time.sleep(0.05)
-            while self.state in moving and time.monotonic() < t_end and self._thread.is_alive():
+            while still_moving() and time.monotonic() < t_end and self._thread.is_alive():
                 time.sleep(0.02)
         self.close()
 

@@ -197,3 +197,36 @@ def test_a_coupled_velocity_jog_of_z_in_a_feed_hold(tmp_path: Path) -> None:
     assert max(v for _, v, _ in key.samples) == pytest.approx(1.0, rel=1e-6)
     assert (arrays["coupling"][rows] == COUPLING_STATES.index("engaged")).all()
     assert np.abs(arrays["sync_error_um"][rows]).max() < run.ctl.machine.monitor["sync_fine_um"]
+
+
+def test_shutdown_brakes_a_running_jog_before_it_closes(tmp_path: Path) -> None:
+    """The service shutting down (SIGTERM) while an HMI jogs: the jog brakes on its ramp
+    (``stop``), it is not left to the keep-alive or to the drives being switched off."""
+    import time
+
+    from hobsync.controller.control.controller import MachineController
+    from hobsync.controller.runtime.engine import PacedSimClock
+
+    ctl = MachineController(JOB.machine, PacedSimClock(), record_dir=tmp_path)
+    ctl.open()
+    ctl.start_thread()
+    try:
+
+        def wait(cond, timeout_s: float = 60.0) -> None:
+            t_end = time.monotonic() + timeout_s
+            while not cond():
+                assert time.monotonic() < t_end, ctl.status()
+                time.sleep(0.01)
+
+        assert ctl.load(JOB) == []
+        wait(lambda: ctl.runner is not None and ctl.runner.job is JOB and ctl.state.value == "idle")
+        ctl.home()
+        wait(lambda: ctl.state.value == "ready" and ctl.runner.activity is None)
+        ctl.jog("X", velocity=-V_MM_PER_S)  # X homes at its upper end: towards the work
+        wait(lambda: "X" in ctl.runner.ctx.jog_keepalive)
+    finally:
+        ctl.shutdown(timeout_s=10.0)
+    messages = [e["message"] for e in ctl.events_since(0) if e["kind"] == "jog"]
+    assert "jog X stops" in messages, messages
+    assert not any("not repeated within" in m for m in messages)
+    assert abs(ctl.runner.ctx.motion["X"].v) < 1e-9
