@@ -280,12 +280,9 @@ SECOND = {
 NOTES = """\
 Notes on reading these figures:
 
-* **Simulated clock vs real time.** The goal is 20×; it is missed. One CAN frame through canopen
-  and the python-can virtual bus costs about 35 µs (about 13 µs of it python-can's copy of each
-  frame), and a 5-axis cycle carries about 11.7 frames. That is about 420 µs of protocol stack
-  per 2 ms cycle even with zero controller work, about 4.8× at best. The simulators speak the
-  real protocols by design, so this is the floor of that design in Python on this machine.
-  Lockstep frame pumping and the drive-model fast paths took the runtime from 0.8× to about 1.9×.
+* **Simulated clock vs real time.** The goal is 20×; it is missed (the headline row, measured in
+  this run). This run does not measure where the time goes per frame or per cycle, so it gives
+  no breakdown.
 * **Sync error.** It is taken at the pitch circle from *actual* positions. The drive model is
   deterministic, with exact feed-forward and no noise or disturbance, so steady cutting is far
   inside the 1 µm goal. The max includes the small transients when the feed starts and stops.

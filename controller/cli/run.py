@@ -194,8 +194,8 @@ def operate(ctl: Any, job: Any, opts: Any, record_path: Path, unattended: bool, 
                     ctl.stop()
                 else:
                     ctl.estop()
-            except CommandRefused:
-                pass
+            except CommandRefused as exc:  # e.g. the job has just ended: said, not passed over
+                con.print(f"  {exc}")
     return bool(ctl.last_result and ctl.last_result["completed"])
 
 

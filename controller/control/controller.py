@@ -50,7 +50,7 @@ from hobsync.drivers.base import DriveEvent
 from .actions import apply_overrides, cycle_failed, estop_now, reset_faults, result_of, set_held
 from .jogging import check_jog, check_not_jogging, check_resume, jog_activity
 from .state import CommandRefused, State, check_legal, check_override, state_of
-from .status import SyncWindow, snapshot
+from .status import EventLog, SyncWindow, snapshot
 
 EVENT_LOG = 5000  #: events kept for readers (``events_since``)
 SETTLE_QUIET_S = 0.2  #: open(): the drives are settled after this long without an event
@@ -88,12 +88,9 @@ class MachineController:
         self._options = RunOptions(unattended=False)
         self._queue: deque[Command] = deque()
         self._lock = threading.Lock()  #: commands: check the state and queue, atomically
-        self._events_lock = threading.Lock()
         self._status: dict[str, Any] = {}
         self._status_json: tuple[dict[str, Any], bytes] | None = None
-        self._events: deque[dict[str, Any]] = deque(maxlen=EVENT_LOG)
-        self._seq = itertools.count(1)
-        self._seq_now = 0  #: the newest event's sequence number
+        self._log_book = EventLog(EVENT_LOG)
         self._sync = SyncWindow(machine.cycle_s)
         self._fault = False  #: latched: a stop on an alarm ended (reset clears it)
         self._estop = False
@@ -249,9 +246,7 @@ class MachineController:
         self._on_event({**entry, **own, "job_t_s": entry["t_s"], "job_cycle": entry["cycle"]})
 
     def _on_event(self, entry: dict[str, Any]) -> None:
-        with self._events_lock:
-            self._seq_now = next(self._seq)
-            self._events.append({**entry, "seq": self._seq_now})
+        self._log_book.append(entry)
 
     # -- reading --------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
@@ -269,14 +264,12 @@ class MachineController:
 
     def events_since(self, seq: int) -> list[dict[str, Any]]:
         """The events with a sequence number above ``seq`` (the oldest may have gone)."""
-        with self._events_lock:
-            events = list(self._events)
-        return [e for e in events if e["seq"] > seq]
+        return self._log_book.since(seq)
 
     @property
     def latest_seq(self) -> int:
         """The sequence number of the newest event (0: none yet)."""
-        return self._seq_now
+        return self._log_book.latest
 
     @property
     def job(self) -> Job | None:
@@ -490,7 +483,7 @@ def _settle(self: MachineController) -> None:
     state = {"last": 0, "events": 0}
 
     def settled() -> bool:
-        seq = self._seq_now
+        seq = self._log_book.latest
         if seq != state["events"]:
             state["events"], state["last"] = seq, self.cycles
         return self.cycles - state["last"] >= quiet or self.cycles >= limit

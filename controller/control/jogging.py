@@ -21,7 +21,6 @@ axis the machine does not have, or a distance that is not a finite number, raise
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from hobsync.controller.runtime.operate import (
@@ -34,14 +33,10 @@ from hobsync.controller.runtime.operate import (
 from hobsync.controller.runtime.sequence import enable_cyclic
 from hobsync.controller.runtime.stop import X_REACHED_TOL_MM
 
-from .state import BadCommand, CommandRefused, State
+from .state import BadCommand, CommandRefused, State, finite_number
 
 MAX_JOG_DISTANCE = 1000.0  #: mm or deg: one jog request moves at most this far
 END_OF_TRAVEL_TOL = 1e-6  #: mm or deg: an axis this close to its end has no travel left
-
-
-def _number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def check_jog(
@@ -62,14 +57,14 @@ def check_jog(
     if (distance is None) == (velocity is None):
         raise BadCommand("jog: give a distance or a velocity (one of them)")
     if velocity is not None:
-        if not _number(velocity):
+        if not finite_number(velocity):
             raise BadCommand("jog: the velocity must be a finite number (0 stops the jog)")
         if velocity == 0:
             return JogRequest(axis, velocity=0.0)  # stops the axis's velocity jog, if any
         to = ctx.motion[axis].target
         if axis in ctx.jog_keepalive and to is not None and (to - ctx.motion[axis].p) * velocity > 0:
             return _velocity_request(r, state, axis, float(velocity), renew=True)
-    elif not _number(distance) or distance == 0 or abs(distance) > MAX_JOG_DISTANCE:
+    elif not finite_number(distance) or distance == 0 or abs(distance) > MAX_JOG_DISTANCE:
         raise BadCommand(f"jog: the distance must be a finite number, not 0, at most {MAX_JOG_DISTANCE:g}")
     _check_allowed(r, state, axis, queued=queued)
     if velocity is not None:

@@ -91,12 +91,16 @@ def check_legal(command: str, state: State) -> None:
         raise CommandRefused(command, state, f"legal only in {names}")
 
 
+def finite_number(value: Any) -> bool:
+    """A real, finite number from a client (a bool is not one)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def check_override(limits: dict[str, float], name: str, value: Any) -> None:
     """Raise :class:`BadCommand` when ``value`` is not a number within the machine
     profile's ``[overrides]`` limits of ``name`` (feed, hob)."""
     lo, hi = limits[f"{name}_min"], limits[f"{name}_max"]
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if not (ok and lo <= value <= hi):
+    if not (finite_number(value) and lo <= value <= hi):
         raise BadCommand(f"{name} override must be in [{lo:g}, {hi:g}] (machine profile), got {value!r}")
 
 

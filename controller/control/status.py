@@ -14,6 +14,7 @@ per second.  The JSON keys (more may be added)::
 from __future__ import annotations
 
 import math
+import threading
 from collections import deque
 from typing import Any
 
@@ -93,3 +94,29 @@ def _engine(engine: Any) -> dict[str, Any]:
         "skipped_periods": st.skipped_periods,
         "max_late_ms": st.max_late_s * 1e3,
     }
+
+
+class EventLog:
+    """The controller's bounded event log with sequence numbers: the cycle appends, readers
+    (the SSE stream, the terminal) take what is newer than the last they saw."""
+
+    def __init__(self, size: int):
+        self._lock = threading.Lock()
+        self._events: deque[dict[str, Any]] = deque(maxlen=size)
+        self.latest = 0  #: the newest event's sequence number (0: none yet)
+
+    def append(self, entry: dict[str, Any]) -> None:
+        with self._lock:
+            self.latest += 1
+            self._events.append({**entry, "seq": self.latest})
+
+    def since(self, seq: int) -> list[dict[str, Any]]:
+        """The events with a sequence number above ``seq`` (the oldest may have gone)."""
+        newer: list[dict[str, Any]] = []
+        with self._lock:  # from the newest back: a reader costs the cycle O(new events)
+            for e in reversed(self._events):
+                if e["seq"] <= seq:
+                    break
+                newer.append(e)
+        newer.reverse()
+        return newer

@@ -10,6 +10,7 @@
   (``etag``: the present one); 403 a built-in name; 400 a name that is a path.
 * ``DELETE /api/profiles/{kind}/{name}`` with ``If-Match``: 200; 404, 403, 409 as above
   (409 also when another local profile uses it).
+* 507: the folder cannot be written (the path and the reason).
 """
 
 from __future__ import annotations

@@ -21,6 +21,8 @@ as the built-in ``profiles/`` folder.  The rules:
   already is a conflict too.
 * A profile that another local profile references (``extends``, ``gear = ...``) is not
   deleted (409, naming them).
+* A folder that cannot be written (permissions, a full disk, a file in its place) is said
+  (:class:`Unwritable`, HTTP 507, the path and the reason); nothing is left half-written.
 """
 
 from __future__ import annotations
@@ -67,6 +69,12 @@ class Conflict(StoreError):
     def __init__(self, message: str, etag: str | None):
         super().__init__(message)
         self.etag = etag
+
+
+class Unwritable(StoreError):
+    """The folder cannot be written (permissions, a full disk): said, nothing half-written."""
+
+    status = 507
 
 
 class Invalid(StoreError):
@@ -143,21 +151,28 @@ class ProfileStore:
         if self._builtin(kind, name) is not None:
             raise ReadOnly(f"{kind} {name!r} is built-in and read-only: save it under another name")
         data = text.encode("utf-8")
-        with self._lock:
-            self._check_version(target, if_match, creating_ok=True)
-            self._validate(kind, target, data)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=target.parent)
-            try:
-                with os.fdopen(fd, "wb") as f:
-                    f.write(data)
-                    f.flush()
-                    os.fsync(f.fileno())
-                os.replace(tmp, target)
-            except BaseException:
-                with contextlib.suppress(OSError):
-                    os.unlink(tmp)
-                raise
+        try:
+            with self._lock:
+                return self._write(kind, name, target, data, if_match)
+        except OSError as exc:
+            raise Unwritable(f"cannot write {target}: {exc.strerror or exc}") from exc
+
+    def _write(self, kind: str, name: str, target: Path, data: bytes, if_match: str | None) -> dict[str, Any]:
+        """(lock held) The version check, the validation, the atomic write."""
+        self._check_version(target, if_match, creating_ok=True)
+        self._validate(kind, target, data)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=target.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
         return {"kind": kind, "name": name, "source": "local", "etag": etag_of(data)}
 
     def delete(self, kind: str, name: str, if_match: str | None) -> None:
@@ -171,7 +186,10 @@ class ProfileStore:
             users = self._referenced_by(target)
             if users:
                 raise Conflict(f"{kind} {name!r} is used by {', '.join(users)}", etag_of(target.read_bytes()))
-            target.unlink()
+            try:
+                target.unlink()
+            except OSError as exc:
+                raise Unwritable(f"cannot delete {target}: {exc.strerror or exc}") from exc
 
     def _check_version(self, target: Path, if_match: str | None, *, creating_ok: bool) -> None:
         if not target.is_file():

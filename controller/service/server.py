@@ -115,6 +115,8 @@ def serve(
     machine = load_machine(resolve_path(machine_ref, "machines"))
     if not record_dir.is_dir():
         raise ProfileError([Problem(str(record_dir), "--records", "the folder does not exist")])
+    if profiles_dir is not None and profiles_dir.exists() and not profiles_dir.is_dir():
+        raise ProfileError([Problem(str(profiles_dir), "--profiles", "is a file, not a folder")])
     try:
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         sock = socket.socket(family, socket.SOCK_STREAM)

@@ -68,6 +68,14 @@ def test_lockstep_runs_repeat_bit_for_bit_and_the_threaded_path_still_runs(tmp_p
     assert moving, "nothing moved: the comparison would be empty"
 
     res_t, t, _ = run(tmp_path, "threaded", lockstep=False)
-    assert res_t.cycles == res_a.cycles
+
+    # the same job to the same time limit: the stop begins at the same cycle.  How long the
+    # stop then takes depends on when the receive threads deliver the actuals that say the
+    # axes stand (on a loaded host: 371 instead of 381 cycles), so only its bound is exact.
+    def stop_cycle(name: str) -> int:
+        return next(e["cycle"] for e in load(tmp_path / name)[2] if e["kind"] == "stop")
+
+    assert stop_cycle("threaded") == stop_cycle("a")
+    assert stop_cycle("a") < res_t.cycles <= res_a.cycles + round(0.1 / load_job(JOB).machine.cycle_s)
     assert [al.kind for al in res_t.alarms] == ["operator"], res_t.alarms  # only the time limit
     assert t["t_s"].size == res_t.cycles

@@ -162,3 +162,32 @@ def test_a_job_saved_through_the_api_is_listed_and_loads_by_name(svc) -> None:
     r = svc.post("/api/job", {"job": "saved-quick"})
     assert r.status_code == 200, r.text
     assert svc.wait(lambda s: s["job"] == "saved quick")["state"] in ("idle", "ready")
+
+
+def test_a_folder_that_cannot_be_written_is_said_not_a_500(svc) -> None:
+    (svc.local / "hobs").parent.mkdir(parents=True, exist_ok=True)
+    (svc.local / "hobs").write_text("a file where the hobs folder should be\n")
+    hob = (builtin_dir("hobs") / "hob-m2-1start-rh.toml").read_text(encoding="utf-8")
+    r = _put(svc, "hob", "mine", {"text": hob})
+    assert r.status_code == 507, r.text
+    assert "cannot write" in r.json()["error"] and "hobs" in r.json()["error"]
+
+
+def test_a_profiles_option_that_is_a_file_is_refused_before_anything_opens(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    f = tmp_path / "not-a-folder"
+    f.write_text("x\n")
+    cmd = [
+        sys.executable,
+        "-m",
+        "hobsync.controller",
+        "serve",
+        "--profiles",
+        str(f),
+        "--records",
+        str(tmp_path),
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert r.returncode == 2 and "--profiles" in r.stderr and "Traceback" not in r.stderr
