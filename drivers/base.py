@@ -45,6 +45,7 @@ from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from hobsync.controller.config.collector import Layout
 from hobsync.controller.errors import CommandOwnershipError, DriveError
 
 
@@ -518,6 +519,14 @@ class DriverFactory(ABC):
         """Read and fully validate a drive profile of this protocol.
 
         :raises ProfileError: every problem (file, ``table.key``, rule)."""
+
+    @classmethod
+    def profile_layout(cls) -> Layout | None:
+        """The declared keys and tables of this protocol's drive profile, which its
+        :meth:`load_profile` validates and the JSON Schema of ``hobsync schema`` is
+        generated from (:mod:`hobsync.controller.config.schema`); None when not declared.
+        Pure data: importing it imports no protocol library."""
+        return None
 
     @classmethod
     @abstractmethod

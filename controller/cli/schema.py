@@ -1,6 +1,7 @@
-"""``hobsync schema KIND``: the JSON Schema 2020-12 of a gear, hob, machine or job profile
-(generated from the declared keys, :mod:`hobsync.controller.config.schema`), printed as
-JSON to stdout.  An unknown kind is bad input (exit 2)."""
+"""``hobsync schema KIND``: the JSON Schema 2020-12 of a gear, hob, machine or job profile,
+or of a drive profile: ``drive`` (CiA 402) or ``regmap`` (Modbus register map), generated
+from the declared keys (:mod:`hobsync.controller.config.schema`), printed as JSON to
+stdout.  An unknown kind is bad input (exit 2)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from .common import EXIT_OK
 
 def register(sub: Any) -> None:
     c = sub.add_parser("schema", help="print the JSON Schema of a profile kind")
-    c.add_argument("kind", metavar="KIND", help="gear, hob, machine or job")
+    c.add_argument("kind", metavar="KIND", help="gear, hob, machine, job, drive (CiA 402) or regmap (Modbus)")
     c.set_defaults(handler=cmd_schema)
 
 

@@ -10,6 +10,8 @@
 * :mod:`.plan`: where a job puts the machine's axes (positions, speeds, ramps).
 * :mod:`.rules`: machine rules and job-vs-machine rules, as problems.
 * :mod:`.describe`: the README key tables, generated from :mod:`.keys`.
+* :mod:`.schema`: the JSON Schemas of the profiles, generated from :mod:`.keys` and the
+  drivers' declared layouts.
 
 This package's ``__init__`` imports nothing, so that a protocol package may import
 :mod:`.collector` alone.

@@ -6,7 +6,10 @@ once: each key is declared with its type, its rule (a named, introspectable
 keys, wrong types, NaN and inf are problems.  The gear, hob, machine and job loaders
 declare their keys as tables of :class:`Key` (:mod:`hobsync.controller.config.keys`);
 the drive-profile loaders of the protocol packages (CiA 402 profiles, Modbus register
-maps) call the same :class:`Collector` imperatively.  Either way a problem reads the same:
+maps) declare theirs the same way, put together in a :class:`Layout`
+(``drivers/*/keys.py``), and call the same :class:`Collector`.  The JSON Schemas
+(:mod:`hobsync.controller.config.schema`) are generated from these declarations.  Either
+way a problem reads the same:
 
 ================================  ===============================================
 what                              wording
@@ -26,9 +29,10 @@ This module imports only :mod:`hobsync.controller.errors`, so the protocol packa
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -112,6 +116,12 @@ class Rule:
     def check(self, value: Any) -> str | None:
         raise NotImplementedError
 
+    def problems(self, value: Any) -> list[str]:
+        """Every way ``value`` breaks the rule (a rule on a list may name several items);
+        :meth:`check` is the first of them."""
+        msg = self.check(value)
+        return [] if msg is None else [msg]
+
     def describe(self) -> str:
         """The rule as documentation text."""
         raise NotImplementedError
@@ -174,8 +184,87 @@ class Values(Rule):
         return " or ".join(repr(v) for v in self.allowed)
 
 
+@dataclass(frozen=True)
+class NonEmpty(Rule):
+    """A string or a list with at least one character or item; ``what`` is the rule in
+    words, after ``must`` (``"be a non-empty string"``)."""
+
+    what: str = "be a non-empty string"
+    name = "non_empty"
+
+    def check(self, value: Any) -> str | None:
+        return None if len(value) else f"must {self.what}, got {value!r}"
+
+    def describe(self) -> str:
+        return "non-empty"
+
+
+@dataclass(frozen=True)
+class ListOf(Rule):
+    """A list of strings: at least ``min_items`` of them (``what``: that rule in words,
+    after ``must``), each one of ``names`` or, when given, matching the regular expression
+    ``pattern`` (the same in Python and in JSON Schema).  Every bad item is a problem."""
+
+    names: tuple[str, ...]
+    pattern: str = ""
+    min_items: int = 0
+    what: str = ""
+    name = "list_of"
+
+    def item_problem(self, item: Any) -> str | None:
+        if item in self.names:
+            return None
+        if self.pattern and isinstance(item, str) and re.fullmatch(self.pattern, item):
+            return None
+        also = f" or match {self.pattern}" if self.pattern else ""
+        return f"must be one of {', '.join(repr(n) for n in self.names)}{also}, got {item!r}"
+
+    def problems(self, value: Any) -> list[str]:
+        if len(value) < self.min_items:
+            return [f"must {self.what}, got {value!r}"]
+        return [p for p in map(self.item_problem, value) if p is not None]
+
+    def check(self, value: Any) -> str | None:
+        return next(iter(self.problems(value)), None)
+
+    def describe(self) -> str:
+        items = ", ".join(self.names) + (f" or {self.pattern}" if self.pattern else "")
+        least = f"at least {self.min_items} of " if self.min_items else ""
+        return f"{least}{items}"
+
+
+@dataclass(frozen=True)
+class Members(Rule):
+    """A list of values from ``allowed`` (``what``: their name, ``allowed_by``: who allows
+    them) with at least one of every group of ``needs``: (values, why) pairs."""
+
+    allowed: tuple[int, ...]
+    needs: tuple[tuple[tuple[int, ...], str], ...] = ()
+    what: str = "value(s)"
+    allowed_by: str = "allowed:"
+    name = "members"
+
+    def problems(self, value: Any) -> list[str]:
+        out = []
+        unknown = sorted(set(value) - set(self.allowed))
+        if unknown:
+            out.append(f"unsupported {self.what} {unknown}; {self.allowed_by} {sorted(self.allowed)}")
+        for group, why in self.needs:
+            if not set(value) & set(group):
+                out.append(f"must include {' or '.join(map(str, group))} ({why})")
+        return out
+
+    def check(self, value: Any) -> str | None:
+        return next(iter(self.problems(value)), None)
+
+    def describe(self) -> str:
+        needs = " and ".join(f"{' or '.join(map(str, g))} ({why})" for g, why in self.needs)
+        including = f"; including {needs}" if needs else ""
+        return f"each of {', '.join(map(str, sorted(self.allowed)))}{including}"
+
+
 # -- keys -------------------------------------------------------------------------------
-KINDS = ("int", "float", "str", "bool", "int_pair", "table", "str_list")
+KINDS = ("int", "float", "str", "bool", "int_pair", "table", "str_list", "int_list")
 REQUIRED = object()  #: the default of a required key in the imperative helpers
 
 
@@ -197,6 +286,19 @@ class Key:
             raise ValueError(f"unknown key kind {self.kind!r} (known: {', '.join(KINDS)})")
 
 
+def optional(
+    kind: str,
+    default: Any,
+    rule: Rule | None = None,
+    *,
+    choices: tuple[str, ...] | None = None,
+    unit: str = "",
+    doc: str = "",
+) -> Key:
+    """An optional key with its default: the most common declaration, in one line."""
+    return Key(kind, False, default, rule, choices, doc, unit)
+
+
 _KIND_WORDS = {
     "int": "an integer",
     "float": "a number",
@@ -204,6 +306,7 @@ _KIND_WORDS = {
     "bool": "true or false",
     "table": "a table",
     "str_list": "a list of strings",
+    "int_list": "a list of integers",
 }
 
 
@@ -228,24 +331,77 @@ def type_problem(kind: str, value: Any) -> str | None:
         )
         if not ok:
             return f"must be a pair of positive integers [motor, axis], got {value!r}"
-    elif kind == "str_list":
-        ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
+    elif kind in ("str_list", "int_list"):
+        item = str if kind == "str_list" else int
+        ok = isinstance(value, list) and all(isinstance(v, item) and not isinstance(v, bool) for v in value)
         if not ok:
-            return f"must be a list of strings, got {value!r}"
+            return f"must be {_KIND_WORDS[kind]}, got {value!r}"
     else:  # table
         ok = isinstance(value, dict)
         got = f"got {type(value).__name__}"
     return None if ok else f"must be {_KIND_WORDS[kind]}, {got}"
 
 
-def value_problem(spec: Key, value: Any) -> str | None:
-    """Type, choices and rule of one present value, in that order."""
+def value_problems(spec: Key, value: Any) -> list[str]:
+    """Type, choices and rule of one present value, in that order: the type's or the
+    choice's problem alone, else every problem of the rule."""
     msg = type_problem(spec.kind, value)
     if msg is None and spec.choices is not None and value not in spec.choices:
         msg = f"must be one of {', '.join(repr(c) for c in spec.choices)}, got {value!r}"
-    if msg is None and spec.rule is not None:
-        msg = spec.rule.check(value)
-    return msg
+    if msg is not None:
+        return [msg]
+    return spec.rule.problems(value) if spec.rule is not None else []
+
+
+def value_problem(spec: Key, value: Any) -> str | None:
+    """The first of :func:`value_problems`, or None."""
+    return next(iter(value_problems(spec, value)), None)
+
+
+# -- the layout of a document -----------------------------------------------------------------
+SHAPES = ("table", "array", "named", "map")
+
+
+@dataclass(frozen=True)
+class Table:
+    """One top-level table of a profile declared as data (the drive profiles of the
+    protocol packages): the JSON Schema generator and the loader read the same.
+
+    ``shape``: ``"table"`` (``[name]``, of ``keys``), ``"array"`` (``[[name]]``, each
+    item of ``keys``), ``"named"`` (``[name.NAME]``, any NAME matching ``names``, each of
+    ``keys``) or ``"map"`` (``NAME = value``, any NAME matching ``names``, each value of
+    ``value``).  ``min_size``: at least this many items or entries."""
+
+    keys: Mapping[str, Key] = field(default_factory=dict)
+    shape: str = "table"
+    required: bool = False
+    min_size: int = 0
+    names: str = ""
+    value: Key | None = None
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if self.shape not in SHAPES:
+            raise ValueError(f"unknown table shape {self.shape!r} (known: {', '.join(SHAPES)})")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A whole profile declared as data: its top-level ``keys`` and ``tables``; ``title``
+    and ``source`` (the module that declares it) for the schema; ``loader_only``: every
+    check the loader makes beyond the declarations (references, other files, several
+    keys), named in the schema's description."""
+
+    title: str
+    source: str
+    keys: Mapping[str, Key]
+    tables: Mapping[str, Table]
+    loader_only: tuple[str, ...] = ()
+
+    @property
+    def known(self) -> set[str]:
+        """Every top-level name: the keys and the tables."""
+        return {*self.keys, *self.tables}
 
 
 # -- the collector ------------------------------------------------------------------------
@@ -296,9 +452,10 @@ class Collector:
 
     def value(self, key: str, value: Any, spec: Key) -> Any:
         """Check one present value; returns it (floats as float), or None after a problem."""
-        msg = value_problem(spec, value)
-        if msg is not None:
+        msgs = value_problems(spec, value)
+        for msg in msgs:
             self.add(key, msg)
+        if msgs:
             return None
         return float(value) if spec.kind == "float" else value
 
@@ -361,10 +518,17 @@ __all__ = [
     "REQUIRED",
     "Collector",
     "Key",
+    "Layout",
+    "ListOf",
+    "Members",
+    "NonEmpty",
     "Range",
     "Rule",
+    "Table",
     "Values",
+    "optional",
     "read_toml",
     "type_problem",
     "value_problem",
+    "value_problems",
 ]

@@ -1,12 +1,22 @@
 """JSON Schema (draft 2020-12) of the gear, hob, machine and job profiles, generated from
 the declared keys of :mod:`hobsync.controller.config.keys`: the same source of truth as
 the validation and the README key tables (:mod:`hobsync.controller.config.describe`).
+Also of the drive profiles of the protocol packages, kind ``drive`` (CiA 402,
+:mod:`hobsync.drivers.cia402.keys`) and ``regmap`` (Modbus register maps,
+:mod:`hobsync.drivers.modbus.keys`), generated from the
+:class:`~hobsync.controller.config.collector.Layout` their loaders validate with, which
+the driver's entry point gives (``DriverFactory.profile_layout``, through the registry:
+the config layer imports no protocol package, and no protocol library is imported).
 
 What a schema checks, per key: the JSON type, the choices (``enum``), the bounds of a
 :class:`~hobsync.controller.config.collector.Range` (``minimum`` / ``exclusiveMinimum``
 ...), the allowed values of a :class:`~hobsync.controller.config.collector.Values`; per
 table: the required keys and no unknown key (``additionalProperties: false``).  A rule
 class it cannot express is *not* pretended: the key's description says hobsync checks it.
+
+Names that are data (``[buses.NAME]``, ``[registers.NAME]``, ``[init]``, ``[alarms]``)
+take a schema for every name (``additionalProperties``, and ``propertyNames`` for a
+pattern) instead of ``false``.
 
 A profile that ``extends`` another is checked as written: its values and keys, but not
 the required keys (the merged profile has them, which only hobsync can see).  Arrays of
@@ -23,7 +33,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from .collector import Key, Range, Rule, Values
+from hobsync.drivers import registry
+
+from .collector import Key, Layout, ListOf, Members, NonEmpty, Range, Rule, Table, Values
 from .keys import (
     AXIS_KEYS,
     BUS_KEYS,
@@ -42,7 +54,11 @@ from .model import AXIS_LETTERS, REQUIRED_AXES, ROTARY_AXES
 
 DIALECT = "https://json-schema.org/draft/2020-12/schema"
 BASE_ID = "https://hobsync.invalid/schema/"
-KINDS = ("gear", "hob", "machine", "job")
+#: the profile kinds of hobsync itself (keys.py)
+PROFILE_KINDS = ("gear", "hob", "machine", "job")
+#: the profile kinds of the drivers: kind -> the driver (entry point) that declares it
+DRIVER_KINDS = {"drive": "cia402", "regmap": "modbus"}
+KINDS = (*PROFILE_KINDS, *DRIVER_KINDS)
 
 _TYPES: dict[str, dict[str, Any]] = {
     "int": {"type": "integer"},
@@ -57,15 +73,19 @@ _TYPES: dict[str, dict[str, Any]] = {
     },
     "table": {"type": "object"},
     "str_list": {"type": "array", "items": {"type": "string"}},
+    "int_list": {"type": "array", "items": {"type": "integer"}},
 }
 
-#: what every kind leaves to hobsync: the limits of JSON and of JSON Schema
-_COMMON_SERVER_SIDE = (
+#: what the kinds with ``extends`` leave to hobsync
+_EXTENDS = (
     "extends: the base profile (a built-in name or a path relative to this file) is "
     "found, reference cycles are refused and the merged profile is checked; a table with "
     "extends need not repeat the required keys here",
+)
+#: what every kind leaves to hobsync: the limits of JSON and of JSON Schema
+_JSON_LIMITS = (
     "finite numbers: hobsync refuses TOML's nan and inf; JSON has neither, and JSON "
-    "Schema bounds refuse inf but not nan",
+    "Schema bounds refuse inf (where a number has a bound on that side) but not nan",
     "integers: hobsync refuses a TOML float with a zero fraction (30.0) for an integer key; "
     "JSON Schema's integer type accepts it",
 )
@@ -111,9 +131,19 @@ SERVER_SIDE: dict[str, tuple[str, ...]] = {
 }
 
 
-def rule_schema(rule: Rule) -> tuple[dict[str, Any], str]:
-    """The JSON Schema keywords of ``rule`` and a note for the description: empty when the
-    keywords say it all, else what hobsync checks beyond them."""
+def rule_schema(rule: Rule, kind: str = "") -> tuple[dict[str, Any], str]:
+    """The JSON Schema keywords of ``rule`` (on a key of ``kind``) and a note for the
+    description: empty when the keywords say it all, else what hobsync checks beyond them."""
+    if isinstance(rule, NonEmpty):
+        return {"minLength" if kind == "str" else "minItems": 1}, ""
+    if isinstance(rule, ListOf):
+        item: dict[str, Any] = {"enum": list(rule.names)}
+        if rule.pattern:
+            item = {"anyOf": [item, {"type": "string", "pattern": f"^(?:{rule.pattern})$"}]}
+        return {"items": item, **({"minItems": rule.min_items} if rule.min_items else {})}, ""
+    if isinstance(rule, Members):
+        needs = [{"contains": {"enum": list(group)}} for group, _why in rule.needs]
+        return {"items": {"enum": list(rule.allowed)}, **({"allOf": needs} if needs else {})}, rule.describe()
     if isinstance(rule, Range):
         out: dict[str, Any] = {}
         if rule.lo is not None:
@@ -128,7 +158,7 @@ def rule_schema(rule: Rule) -> tuple[dict[str, Any], str]:
 
 def key_schema(name: str, spec: Key) -> dict[str, Any]:
     """One key: title (with the unit), description (the doc), type, choices, bounds, default."""
-    keywords, note = rule_schema(spec.rule) if spec.rule is not None else ({}, "")
+    keywords, note = rule_schema(spec.rule, spec.kind) if spec.rule is not None else ({}, "")
     notes = [n for n in (spec.doc, note) if n]
     out: dict[str, Any] = {"title": f"{name} ({spec.unit})" if spec.unit else name}
     if notes:
@@ -234,11 +264,57 @@ def _variants(kind: str, complete: bool) -> dict[str, Any]:
     return _job(complete)
 
 
+# -- the drive profiles of the drivers: a declared Layout --------------------------------------
+def shape_schema(name: str, table: Table) -> dict[str, Any]:
+    """One top-level table of a :class:`Layout`, by its shape: a table, an array of
+    tables, tables under any name, or values under any name."""
+    size = "minItems" if table.shape == "array" else "minProperties"
+    if table.shape == "table":
+        out = table_schema(table.keys)
+    elif table.shape == "array":
+        out = {"type": "array", "items": table_schema(table.keys)}
+    else:
+        each = table_schema(table.keys) if table.value is None else key_schema(f"{name}.NAME", table.value)
+        out = {"type": "object", "additionalProperties": each}
+        if table.names:
+            out["propertyNames"] = {"pattern": f"^(?:{table.names})$"}
+    if table.min_size:
+        out[size] = table.min_size
+    if table.doc:
+        out = {"description": table.doc, **out}
+    return out
+
+
+def layout_schema(layout: Layout) -> dict[str, Any]:
+    """A whole profile declared as a :class:`Layout`: its top-level keys and tables, the
+    required ones, nothing else."""
+    props = {name: key_schema(name, spec) for name, spec in layout.keys.items()}
+    props.update({name: shape_schema(name, table) for name, table in layout.tables.items()})
+    required = [n for n, spec in layout.keys.items() if spec.required]
+    required += [n for n, table in layout.tables.items() if table.required]
+    return {"type": "object", "properties": props, "required": required, "additionalProperties": False}
+
+
+def driver_layout(kind: str) -> Layout:
+    """The declared layout of a driver's profile kind (:data:`DRIVER_KINDS`), from the
+    driver's entry point (importing no protocol library)."""
+    layout = registry.load(DRIVER_KINDS[kind]).profile_layout()
+    if layout is None:
+        raise ValueError(f"driver {DRIVER_KINDS[kind]!r} declares no profile layout")
+    return layout
+
+
 def description(kind: str) -> str:
     """The top-level description: what the schema is, and every rule left to hobsync."""
-    rules = [*SERVER_SIDE[kind], *_COMMON_SERVER_SIDE]
+    if kind in DRIVER_KINDS:
+        layout = driver_layout(kind)
+        source, rules = layout.source, [*layout.loader_only, *_JSON_LIMITS]
+        what = f"A {layout.title} (TOML)"
+    else:
+        source, rules = "hobsync.controller.config.keys", [*SERVER_SIDE[kind], *_EXTENDS, *_JSON_LIMITS]
+        what = f"A hobsync {kind} profile (TOML)"
     lines = [
-        f"A hobsync {kind} profile (TOML), generated from hobsync.controller.config.keys. "
+        f"{what}, generated from {source}. "
         "Checked here: types, choices, bounds, required keys, no unknown key or table. "
         "Checked only by hobsync (hobsync check), not by this schema:",
         *(f"- {r}" for r in rules),
@@ -247,12 +323,16 @@ def description(kind: str) -> str:
 
 
 def schema(kind: str) -> dict[str, Any]:
-    """The JSON Schema 2020-12 of a ``gear``, ``hob``, ``machine`` or ``job`` profile."""
+    """The JSON Schema 2020-12 of a ``gear``, ``hob``, ``machine`` or ``job`` profile, or
+    of a ``drive`` (CiA 402) or ``regmap`` (Modbus) drive profile."""
     if kind not in KINDS:
         raise ValueError(f"unknown profile kind {kind!r} (known: {', '.join(KINDS)})")
+    head = {"$schema": DIALECT, "$id": f"{BASE_ID}{kind}.json"}
+    if kind in DRIVER_KINDS:
+        layout = driver_layout(kind)
+        return {**head, "title": layout.title, "description": description(kind), **layout_schema(layout)}
     return {
-        "$schema": DIALECT,
-        "$id": f"{BASE_ID}{kind}.json",
+        **head,
         "title": f"hobsync {kind} profile",
         "description": description(kind),
         "type": "object",
@@ -264,4 +344,15 @@ def schema(kind: str) -> dict[str, Any]:
     }
 
 
-__all__ = ["DIALECT", "KINDS", "SERVER_SIDE", "key_schema", "rule_schema", "schema", "table_schema"]
+__all__ = [
+    "DIALECT",
+    "DRIVER_KINDS",
+    "KINDS",
+    "PROFILE_KINDS",
+    "SERVER_SIDE",
+    "key_schema",
+    "layout_schema",
+    "rule_schema",
+    "schema",
+    "table_schema",
+]

@@ -8,6 +8,7 @@ module              what it holds
 ==================  =========================================================================
 ``plugin``          :class:`Cia402Plugin`, the entry point (re-exported here)
 ``objects``         every CiA 301 / 402 object index, COB-ID, bit and code, named once
+``keys``            the declared keys of a drive profile (pure data): loader and JSON Schema
 ``profile``         the drive-profile loader (pure), :class:`~.profile.Cia402Profile`
 ``busspec``         bus specs and node ids (pure)
 ``sm``              the CiA 402 power state machine as tables (pure)

@@ -9,10 +9,12 @@ canopen not at all); :meth:`Cia402Plugin.create_bus` and
 
 from __future__ import annotations
 
+from hobsync.controller.config.collector import Layout
 from hobsync.controller.errors import DriveConfigError
 from hobsync.drivers.base import Bus, Drive, DriverFactory, DriveSpec
 
 from .busspec import bus_spec_problem, node_id_problem
+from .keys import LAYOUT
 from .profile import PROTOCOL, Cia402Profile, load_drive_profile
 
 
@@ -47,6 +49,10 @@ class Cia402Plugin(DriverFactory):
     @classmethod
     def load_profile(cls, path: str) -> Cia402Profile:
         return load_drive_profile(path)
+
+    @classmethod
+    def profile_layout(cls) -> Layout:
+        return LAYOUT
 
     @classmethod
     def bus_spec_problem(cls, spec: str) -> str | None:

@@ -3,8 +3,11 @@
 Pure: reads TOML only, imports no protocol library.  :func:`load_drive_profile` checks
 every key and collects every problem into one :class:`ProfileError` (file, ``table.key``,
 rule) before any bus traffic, with the wording of
-:class:`~hobsync.controller.config.collector.Collector`.  The format is documented in
-``profiles/drives/README.md``.
+:class:`~hobsync.controller.config.collector.Collector`.  The keys of every table are
+declared once in :mod:`hobsync.drivers.cia402.keys`, which the JSON Schema of
+``hobsync schema drive`` is generated from; this module adds the checks between keys,
+files and tables (:data:`~hobsync.drivers.cia402.keys.LOADER_ONLY`).  The format is
+documented in ``profiles/drives/README.md``.
 
 PDO objects are given by name (see :data:`OBJECT_NAMES`) or as ``"0xIIII:SS/BITS"``
 (index, sub-index, size in bits), e.g. ``"0x6040:00/16"``.
@@ -18,39 +21,31 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hobsync.controller.config.collector import REQUIRED, Collector, Key, Range, Values, read_toml
+from hobsync.controller.config.collector import Collector, Key, ListOf, Range, read_toml, type_problem
 from hobsync.drivers.base import Mode
 
 from . import objects as o
+from .keys import (
+    DRIVE_KEYS,
+    HEARTBEAT_KEYS,
+    LAYOUT,
+    MODE_NAMES,
+    MONITOR_KEYS,
+    OBJECT_NAMES,
+    OPTIONS_KEYS,
+    PROTOCOL,
+    RAW_OBJECT,
+    REFRESH_CYCLES_DEFAULT,
+    RPDO_KEYS,
+    SEND_MODES,
+    TOP_KEYS,
+    TPDO_KEYS,
+)
 
-PROTOCOL = "cia402"
-
-#: Object names usable in PDO lists -> (index, sub-index, bits, signed).
-OBJECT_NAMES: dict[str, tuple[int, int, int, bool]] = {
-    "controlword": (o.CONTROLWORD, 0, 16, False),
-    "statusword": (o.STATUSWORD, 0, 16, False),
-    "modes_of_operation": (o.MODES_OF_OPERATION, 0, 8, True),
-    "modes_of_operation_display": (o.MODES_OF_OPERATION_DISPLAY, 0, 8, True),
-    "error_code": (o.ERROR_CODE, 0, 16, False),
-    "position_actual": (o.POSITION_ACTUAL, 0, 32, True),
-    "velocity_actual": (o.VELOCITY_ACTUAL, 0, 32, True),
-    "target_position": (o.TARGET_POSITION, 0, 32, True),
-    "target_velocity": (o.TARGET_VELOCITY, 0, 32, True),
-    "velocity_offset": (o.VELOCITY_OFFSET, 0, 32, True),
-    "following_error_actual": (o.FOLLOWING_ERROR_ACTUAL, 0, 32, True),
-    "position_demand": (o.POSITION_DEMAND, 0, 32, True),
-    "quick_stop_deceleration": (o.QUICK_STOP_DECELERATION, 0, 32, False),
-}
 #: Setpoints the drive interpolates every cycle: only in ``send = "cycle"`` RPDOs.
 CYCLIC_SETPOINTS = (o.TARGET_POSITION, o.TARGET_VELOCITY, o.VELOCITY_OFFSET)
 _BY_INDEX = {(i, s): name for name, (i, s, _b, _sg) in OBJECT_NAMES.items()}
 
-MODE_NAMES: dict[str, Mode] = {
-    "csp": Mode.CSP,
-    "csv": Mode.CSV,
-    "pv": Mode.PROFILE_VELOCITY,
-    "homing": Mode.HOMING,
-}
 #: Objects a mode needs mapped in an RPDO (index -> profile object name).
 MODE_RPDO_OBJECTS: dict[Mode, dict[int, str]] = {
     Mode.CSP: {o.TARGET_POSITION: "target_position"},
@@ -59,7 +54,7 @@ MODE_RPDO_OBJECTS: dict[Mode, dict[int, str]] = {
     Mode.HOMING: {},
 }
 
-_RAW = re.compile(r"^0x([0-9A-Fa-f]{4}):(?:0x)?([0-9A-Fa-f]{1,2})/(8|16|32)$")
+_RAW = re.compile(RAW_OBJECT)
 
 
 @dataclass(frozen=True)
@@ -71,11 +66,6 @@ class PdoObject:
 
     def __str__(self) -> str:
         return f"{self.name} (0x{self.index:04X}:{self.subindex:02X}/{self.bits})"
-
-
-#: ``send`` values of an RPDO: every cycle, or only when its content changes (plus a refresh).
-SEND_MODES = ("cycle", "on_change")
-REFRESH_CYCLES_DEFAULT = 50
 
 
 @dataclass(frozen=True)
@@ -165,35 +155,30 @@ def unsupported_reason(profile: Cia402Profile, mode: Mode) -> str:
 
 
 # -- loading ---------------------------------------------------------------------------------
-_TOP = {"protocol", "name", "eds", "drive", "options", "heartbeat", "monitor", "rpdo", "tpdo"}
-_DRIVE = {"modes", "min_cycle_s", "position_bits", "homing_method"}
-_OPTIONS = {
-    "quick_stop_option",
-    "fault_reaction_option",
-    "abort_connection_option",
-    "following_error_window_counts",
-    "quick_stop_deceleration_counts_per_s2",
-}
-_HEARTBEAT = {"drive_producer_ms", "drive_consumer_ms", "master_producer_ms", "master_consumer_ms"}
-_MONITOR = {"tpdo_stale_cycles", "enable_timeout_s", "boot_timeout_s"}
-_PDO = {"number", "transmission", "objects", "send", "refresh_cycles"}
+# The keys of every table are declared in :mod:`.keys`; the functions below check them
+# with the Collector and then the rules between keys, files and tables
+# (:data:`~.keys.LOADER_ONLY`).
 TPDO_RATE_RULE = "only for [[rpdo]]: a TPDO's rate is its transmission type (N-th SYNC)"
 REFRESH_RULE = 'only with send = "on_change" (a "cycle" RPDO goes out every cycle)'
 
 
-def _int(
-    c: Collector, t: dict[str, Any], prefix: str, key: str, lo: int, hi: int, default: Any = REQUIRED
-) -> int:
-    """An integer key in [lo, hi]; after a problem (reported) ``lo`` stands in, so the
-    rules between keys still run."""
-    value = c.integer(t, prefix, key, lo, hi, default)
-    return lo if value is None else int(value)
+_OBJECTS = RPDO_KEYS["objects"].rule
+assert isinstance(_OBJECTS, ListOf)
 
 
-def _num(c: Collector, t: dict[str, Any], prefix: str, key: str, hi: float, default: float) -> float:
-    """A number in (0, hi]; after a problem (reported) the default stands in."""
-    value = c.number(t, prefix, key, Range(0.0, hi, lo_open=True), default)
-    return default if value is None else float(value)
+def _value(c: Collector, t: dict[str, Any], prefix: str, key: str, spec: Key) -> Any:
+    """``t[key]`` checked against its declaration.  After a problem (reported) a stand-in
+    keeps the rules between keys running: an integer's lower bound, a number's default."""
+    value = c.get(t, prefix, key, spec)
+    if value is None and isinstance(spec.rule, Range):
+        return spec.rule.lo if spec.kind == "int" else spec.default
+    return value
+
+
+def _table(c: Collector, table: str, data: dict[str, Any], keys: dict[str, Key]) -> dict[str, Any]:
+    """The values of a table of declared ``keys`` (unknown keys are problems)."""
+    c.unknown(table, data, keys)
+    return {key: _value(c, data, table, key, spec) for key, spec in keys.items()}
 
 
 def load_drive_profile(path: str | Path) -> Cia402Profile:
@@ -204,9 +189,9 @@ def load_drive_profile(path: str | Path) -> Cia402Profile:
     file = str(path)
     data = read_toml(path, file)
     c = Collector(file)
-    c.unknown("", data, _TOP)
-    c.get(data, "", "protocol", Key("str", rule=Values((PROTOCOL,))))
-    name = c.get(data, "", "name", Key("str", required=False, default=Path(file).stem)) or Path(file).stem
+    c.unknown("", data, LAYOUT.known)
+    c.get(data, "", "protocol", TOP_KEYS["protocol"])
+    name = c.get(data, "", "name", TOP_KEYS["name"]) or Path(file).stem
     eds_path = _eds(c, data, file)
     modes, drive = _drive(c, c.table(data, "drive"))
     options = _options(c, c.table(data, "options"))
@@ -232,11 +217,8 @@ def load_drive_profile(path: str | Path) -> Cia402Profile:
 
 def _eds(c: Collector, data: dict[str, Any], file: str) -> str:
     """The EDS file named by ``eds``, resolved relative to the profile."""
-    eds = c.get(data, "", "eds", Key("str", doc="the EDS file name, relative to this profile"))
-    if eds is None:
-        return ""
+    eds = c.get(data, "", "eds", TOP_KEYS["eds"])
     if not eds:
-        c.add("eds", "must be the EDS file name, relative to this profile, got ''")
         return ""
     resolved = (Path(file).parent / eds).resolve()
     if not resolved.is_file():
@@ -281,61 +263,30 @@ def eds_problem(path: Path) -> str | None:
 
 
 def _drive(c: Collector, drive: dict[str, Any]) -> tuple[set[Mode], dict[str, Any]]:
-    c.unknown("drive", drive, _DRIVE)
-    modes: set[Mode] = set()
-    raw_modes = c.get(drive, "drive", "modes", Key("str_list", required=False, default=["csp"]))
-    if raw_modes is not None and not raw_modes:
-        c.add("drive.modes", f"must list at least one mode of {', '.join(MODE_NAMES)}, got []")
-    for m in raw_modes or []:
-        if c.value("drive.modes", m, Key("str", choices=tuple(MODE_NAMES))) is not None:
-            modes.add(MODE_NAMES[m])
-    return modes, {
-        "min_cycle_s": _num(c, drive, "drive", "min_cycle_s", 1.0, 0.001),
-        "position_bits": _int(c, drive, "drive", "position_bits", 32, 32, 32),
-        "homing_method": _int(c, drive, "drive", "homing_method", -128, 127, 35),
-    }
+    values = _table(c, "drive", drive, DRIVE_KEYS)
+    raw = drive.get("modes", DRIVE_KEYS["modes"].default)
+    ok = type_problem("str_list", raw) is None
+    modes = {MODE_NAMES[m] for m in raw if m in MODE_NAMES} if ok else set()
+    return modes, {k: values[k] for k in ("min_cycle_s", "position_bits", "homing_method")}
 
 
 def _options(c: Collector, opts: dict[str, Any]) -> dict[str, int]:
-    c.unknown("options", opts, _OPTIONS)
-    return {
-        "quick_stop_option": _int(c, opts, "options", "quick_stop_option", 0, 8, 6),
-        "fault_reaction_option": _int(c, opts, "options", "fault_reaction_option", 0, 4, 2),
-        "abort_connection_option": _int(c, opts, "options", "abort_connection_option", 0, 3, 1),
-        "following_error_window_counts": _int(
-            c, opts, "options", "following_error_window_counts", 1, o.UINT32_MAX, 1 << 19
-        ),
-        "quick_stop_deceleration_counts_per_s2": _int(
-            c, opts, "options", "quick_stop_deceleration_counts_per_s2", 0, o.UINT32_MAX, 0
-        ),
-    }
+    return _table(c, "options", opts, OPTIONS_KEYS)
 
 
 def _heartbeat(c: Collector, hb: dict[str, Any]) -> dict[str, int]:
-    c.unknown("heartbeat", hb, _HEARTBEAT)
-    dp = _int(c, hb, "heartbeat", "drive_producer_ms", 1, o.UINT16_MAX, 50)
-    dc = _int(c, hb, "heartbeat", "drive_consumer_ms", 1, o.UINT16_MAX, 150)
-    mp = _int(c, hb, "heartbeat", "master_producer_ms", 1, o.UINT16_MAX, 50)
-    mc = _int(c, hb, "heartbeat", "master_consumer_ms", 1, o.UINT16_MAX, 150)
+    values = _table(c, "heartbeat", hb, HEARTBEAT_KEYS)
+    dp, dc = values["drive_producer_ms"], values["drive_consumer_ms"]
+    mp, mc = values["master_producer_ms"], values["master_consumer_ms"]
     if mc <= dp:
         c.add("heartbeat.master_consumer_ms", f"must exceed drive_producer_ms ({dp}), got {mc}")
     if dc <= mp:
         c.add("heartbeat.drive_consumer_ms", f"must exceed master_producer_ms ({mp}), got {dc}")
-    return {
-        "drive_producer_ms": dp,
-        "drive_consumer_ms": dc,
-        "master_producer_ms": mp,
-        "master_consumer_ms": mc,
-    }
+    return values
 
 
 def _monitor(c: Collector, mon: dict[str, Any]) -> dict[str, Any]:
-    c.unknown("monitor", mon, _MONITOR)
-    return {
-        "tpdo_stale_cycles": _int(c, mon, "monitor", "tpdo_stale_cycles", 1, 1000, 3),
-        "enable_timeout_s": _num(c, mon, "monitor", "enable_timeout_s", 60.0, 1.0),
-        "boot_timeout_s": _num(c, mon, "monitor", "boot_timeout_s", 60.0, 1.0),
-    }
+    return _table(c, "monitor", mon, MONITOR_KEYS)
 
 
 def _parse_object(c: Collector, key: str, item: object) -> PdoObject | None:
@@ -345,7 +296,7 @@ def _parse_object(c: Collector, key: str, item: object) -> PdoObject | None:
     if item in OBJECT_NAMES:
         index, sub, bits, _signed = OBJECT_NAMES[item]
         return PdoObject(index, sub, bits, item)
-    m = _RAW.match(item)
+    m = _RAW.fullmatch(item)
     if m is None:
         c.add(key, f"unknown object {item!r} (names: {', '.join(sorted(OBJECT_NAMES))}; or '0xIIII:SS/BITS')")
         return None
@@ -365,19 +316,19 @@ def _parse_pdos(c: Collector, data: dict[str, Any], direction: str) -> tuple[Pdo
     numbers: set[int] = set()
     for i, t in enumerate(raw):
         prefix = f"{direction}[{i}]"
-        c.unknown(prefix, t, _PDO)
-        number = _int(c, t, prefix, "number", 1, 4)
+        c.unknown(prefix, t, RPDO_KEYS)  # a TPDO's send keys are refused below, by name
+        number = _value(c, t, prefix, "number", RPDO_KEYS["number"])
         if number in numbers:
             c.add(f"{prefix}.number", f"{direction.upper()}{number} is defined twice")
         numbers.add(number)
-        trans = _int(c, t, prefix, "transmission", 1, 240, 1)
+        trans = _value(c, t, prefix, "transmission", RPDO_KEYS["transmission"])
         send, refresh = _parse_send(c, t, prefix, direction)
         objs_raw = t.get("objects")
         objects: list[PdoObject] = []
         if "objects" not in t:
             c.add(f"{prefix}.objects", "missing required key")
-        elif not isinstance(objs_raw, list) or not objs_raw:
-            c.add(f"{prefix}.objects", f"must be a non-empty list of objects, got {objs_raw!r}")
+        elif not isinstance(objs_raw, list) or len(objs_raw) < _OBJECTS.min_items:
+            c.add(f"{prefix}.objects", f"must {_OBJECTS.what}, got {objs_raw!r}")
         else:
             for j, item in enumerate(objs_raw):
                 obj = _parse_object(c, f"{prefix}.objects[{j}]", item)
@@ -393,13 +344,12 @@ def _parse_pdos(c: Collector, data: dict[str, Any], direction: str) -> tuple[Pdo
 def _parse_send(c: Collector, t: dict[str, Any], prefix: str, direction: str) -> tuple[str, int]:
     """``send`` and ``refresh_cycles`` of one PDO table (both RPDO-only keys)."""
     if direction == "tpdo":
-        for key in ("send", "refresh_cycles"):
+        for key in RPDO_KEYS.keys() - TPDO_KEYS.keys():
             if key in t:
                 c.add(f"{prefix}.{key}", TPDO_RATE_RULE)
         return "cycle", REFRESH_CYCLES_DEFAULT
-    send = c.get(t, prefix, "send", Key("str", required=False, default="cycle", choices=SEND_MODES))
-    send = send or "cycle"
-    refresh = _int(c, t, prefix, "refresh_cycles", 2, 10_000, REFRESH_CYCLES_DEFAULT)
+    send = c.get(t, prefix, "send", RPDO_KEYS["send"]) or SEND_MODES[0]
+    refresh = _value(c, t, prefix, "refresh_cycles", RPDO_KEYS["refresh_cycles"])
     if "refresh_cycles" in t and send != "on_change":
         c.add(f"{prefix}.refresh_cycles", REFRESH_RULE)
     return send, refresh

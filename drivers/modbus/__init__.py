@@ -8,6 +8,7 @@ module              what it holds
 ==================  =========================================================================
 ``plugin``          :class:`ModbusPlugin`, the entry point (re-exported here)
 ``objects``         function codes, exception codes and texts, register types and roles
+``keys``            the declared keys of a register map (pure data): loader and JSON Schema
 ``regmap``          the register-map loader (pure), :class:`~.regmap.RegisterMap`, RTU timing
 ``busspec``         bus specs and device ids (pure)
 ``transport``       one transaction: the request, the checks of its answer, the typed errors

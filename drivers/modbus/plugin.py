@@ -8,10 +8,12 @@ register-map loader and its checks are pure; :meth:`ModbusPlugin.create_bus` and
 
 from __future__ import annotations
 
+from hobsync.controller.config.collector import Layout
 from hobsync.controller.errors import DriveConfigError
 from hobsync.drivers.base import Bus, Drive, DriverFactory, DriveSpec
 
 from .busspec import bus_spec_problem, device_id_problem
+from .keys import LAYOUT
 from .regmap import PROTOCOL, RegisterMap, load_register_map
 
 
@@ -42,6 +44,10 @@ class ModbusPlugin(DriverFactory):
     @classmethod
     def load_profile(cls, path: str) -> RegisterMap:
         return load_register_map(path)
+
+    @classmethod
+    def profile_layout(cls) -> Layout:
+        return LAYOUT
 
     @classmethod
     def bus_spec_problem(cls, spec: str) -> str | None:

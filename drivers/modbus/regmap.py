@@ -5,7 +5,9 @@ Pure: imports no protocol library, opens no connection.  The Modbus driver
 (:mod:`hobsync.simulators.modbus`) both read a drive profile through
 :func:`load_register_map`; the file format is described in
 ``profiles/drives/README-modbus.md``.  Problems are collected with the wording of
-:class:`~hobsync.controller.config.collector.Collector`.
+:class:`~hobsync.controller.config.collector.Collector`; the keys of every table are
+declared once in :mod:`hobsync.drivers.modbus.keys`, which the JSON Schema of
+``hobsync schema regmap`` is generated from.
 
 Units on this layer are drive units, as on the drive interface: positions in encoder
 counts, velocities in counts per second.  A register's ``scale`` says how many drive units
@@ -22,23 +24,28 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import struct
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from hobsync.controller.config.collector import (
-    NON_NEGATIVE,
-    POSITIVE,
-    Collector,
-    Key,
-    Range,
-    Values,
-    read_toml,
-)
+from hobsync.controller.config.collector import Collector, Range, read_toml
 from hobsync.drivers.base import Mode
 
+from .keys import (
+    ACCESS_KEYS,
+    ALARM_CODE,
+    CONTROL_KEYS,
+    DRIVE_KEYS,
+    LAYOUT,
+    MODE_KEYS,
+    MODES_KEYS,
+    PROTOCOL,
+    REGISTER_KEYS,
+    TOP_KEYS,
+)
 from .objects import (
     ADDRESS_MAX,
     CONTROL_OPTIONAL_ROLES,
@@ -47,19 +54,12 @@ from .objects import (
     CONTROL_VALUES,
     CONTROL_WRITTEN_ROLES,
     DWORD_MAX,
-    FC_READ_HOLDING,
     FC_WRITE_MULTIPLE,
     FC_WRITE_SINGLE,
     KNOWN_FUNCTION_CODES,
-    PROTOCOL_MAX_READ_WORDS,
-    PROTOCOL_MAX_WRITE_WORDS,
     TYPES,
     WORD_MAX,
-    WORD_ORDERS,
 )
-
-PROTOCOL = "modbus"
-MODE_KEYS: dict[str, Mode] = {"csv": Mode.CSV, "profile_velocity": Mode.PROFILE_VELOCITY}
 
 #: Above this baud rate the RTU inter-frame gap t3.5 is fixed (Modbus over serial line V1.0).
 RTU_FIXED_T35_ABOVE_BAUD = 19200
@@ -132,19 +132,27 @@ _RANGE = {
 }
 
 
+_A = ACCESS_KEYS  #: the defaults of AccessLimits are the declared ones
+
+
 @dataclass(frozen=True)
 class AccessLimits:
-    """What the drive (and its transport) accepts per request and per cycle."""
+    """What the drive (and its transport) accepts per request and per cycle (the keys of
+    ``[access]``, declared in :data:`~.keys.ACCESS_KEYS`)."""
 
     function_codes: frozenset[int] = KNOWN_FUNCTION_CODES
-    max_read_words: int = 16  #: words per FC03 request
-    max_write_words: int = 16  #: words per FC16 request
-    response_timeout_s: float = 0.2  #: per attempt
-    retries: int = 2  #: extra attempts for reads and idempotent writes (never for the others)
-    inter_frame_silence_s: float = 0.0  #: RTU: silence before and after every message (Delta: 10 ms)
-    turnaround_s: float = 0.0  #: drive's processing time per request, for the cycle estimate
-    min_cycle_s: float = 0.002  #: shortest cycle the drive accepts setpoints at
-    stale_limit_cycles: int = 3  #: feedback older than this many cycles is a DriveTimeout
+    max_read_words: int = _A["max_read_words"].default  #: words per FC03 request
+    max_write_words: int = _A["max_write_words"].default  #: words per FC16 request
+    response_timeout_s: float = _A["response_timeout_s"].default  #: per attempt
+    #: extra attempts for reads and idempotent writes (never for the others)
+    retries: int = _A["retries"].default
+    #: RTU: silence before and after every message (Delta: 10 ms)
+    inter_frame_silence_s: float = _A["inter_frame_silence_s"].default
+    #: drive's processing time per request, for the cycle estimate
+    turnaround_s: float = _A["turnaround_s"].default
+    min_cycle_s: float = _A["min_cycle_s"].default  #: shortest cycle the drive accepts setpoints at
+    #: feedback older than this many cycles is a DriveTimeout
+    stale_limit_cycles: int = _A["stale_limit_cycles"].default
 
 
 @dataclass(frozen=True)
@@ -295,22 +303,11 @@ def rtu_cycle_s(rmap: RegisterMap, baudrate: int, bits_per_char: int = 10) -> fl
 
 
 # -- loading and validation ------------------------------------------------------------
-
-_TOP_KEYS = {"protocol", "drive", "access", "registers", "control", "modes", "init", "alarms"}
-_DRIVE_KEYS = {"name", "description", "vendor", "manual", "notes"}
-_REGISTER_KEYS = {"address", "type", "scale", "word_order", "read_only", "idempotent", "checked", "note"}
-_ACCESS_INTS = {
-    "max_read_words": (1, PROTOCOL_MAX_READ_WORDS),
-    "max_write_words": (1, PROTOCOL_MAX_WRITE_WORDS),
-    "retries": (0, 10),
-    "stale_limit_cycles": (1, 1000),
-}
-_ACCESS_TIMES = {
-    "response_timeout_s": POSITIVE,
-    "min_cycle_s": POSITIVE,
-    "inter_frame_silence_s": NON_NEGATIVE,
-    "turnaround_s": NON_NEGATIVE,
-}
+# The keys of every table are declared in :mod:`.keys`; the functions below check them
+# with the Collector and then the rules between keys and tables (:data:`~.keys.LOADER_ONLY`).
+_INIT_VALUE = LAYOUT.tables["init"].value
+_ALARM_TEXT = LAYOUT.tables["alarms"].value
+assert _INIT_VALUE is not None and _ALARM_TEXT is not None
 
 
 def load_register_map(path: str | Path) -> RegisterMap:
@@ -323,24 +320,24 @@ def load_register_map(path: str | Path) -> RegisterMap:
 def parse_register_map(data: Mapping[str, Any], file: str) -> RegisterMap:
     """Validate an already-parsed profile (see :func:`load_register_map`)."""
     c = Collector(file)
-    c.unknown("", data, _TOP_KEYS)
-    c.get(data, "", "protocol", Key("str", rule=Values((PROTOCOL,))))
+    c.unknown("", data, LAYOUT.known)
+    c.get(data, "", "protocol", TOP_KEYS["protocol"])
 
-    drive = c.table(data, "drive", required=True)
-    c.unknown("drive", drive, _DRIVE_KEYS)
-    name = c.get(drive, "drive", "name", Key("str"))
-    if name == "":
-        c.add("drive.name", "must be a non-empty string, got ''")
-    description = c.get(drive, "drive", "description", Key("str", required=False, default="")) or ""
+    def table(name: str) -> dict[str, Any]:
+        return c.table(data, name, required=LAYOUT.tables[name].required)
 
-    access = _parse_access(c, c.table(data, "access", required=True))
-    reg_table = c.table(data, "registers", required=True)
+    drive = c.validate("drive", table("drive"), DRIVE_KEYS)
+    name = drive.get("name")
+    description = drive.get("description") or ""
+
+    access = _parse_access(c, table("access"))
+    reg_table = table("registers")
     registers = _parse_registers(c, reg_table, access)
     declared = set(reg_table)
-    control = _parse_control(c, c.table(data, "control", required=True), registers, declared)
-    modes = _parse_modes(c, c.table(data, "modes", required=True), control)
-    init = _parse_init(c, c.table(data, "init"), registers)
-    alarms = _parse_alarms(c, c.table(data, "alarms"))
+    control = _parse_control(c, table("control"), registers, declared)
+    modes = _parse_modes(c, table("modes"), control)
+    init = _parse_init(c, table("init"), registers)
+    alarms = _parse_alarms(c, table("alarms"))
 
     c.raise_if_any()
     assert control is not None
@@ -348,34 +345,9 @@ def parse_register_map(data: Mapping[str, Any], file: str) -> RegisterMap:
 
 
 def _parse_access(c: Collector, t: dict[str, Any]) -> AccessLimits:
-    defaults = AccessLimits()
-    c.unknown("access", t, set(AccessLimits.__dataclass_fields__))
-    fcs = t.get("function_codes", sorted(defaults.function_codes))
-    codes: frozenset[int] = defaults.function_codes
-    if not isinstance(fcs, list) or not all(isinstance(x, int) and not isinstance(x, bool) for x in fcs):
-        c.add("access.function_codes", f"must be a list of integers, got {fcs!r}")
-    else:
-        codes = frozenset(fcs)
-        unknown = sorted(codes - KNOWN_FUNCTION_CODES)
-        if unknown:
-            c.add(
-                "access.function_codes",
-                f"unsupported function code(s) {unknown}; the driver uses {sorted(KNOWN_FUNCTION_CODES)}",
-            )
-        if FC_READ_HOLDING not in codes:
-            c.add("access.function_codes", "must include 3 (read holding registers)")
-        if not codes & {FC_WRITE_SINGLE, FC_WRITE_MULTIPLE}:
-            c.add("access.function_codes", "must include 6 or 16 (write registers)")
-    values: dict[str, Any] = {"function_codes": codes}
-    for key, (lo, hi) in _ACCESS_INTS.items():
-        v = c.integer(t, "access", key, lo, hi, getattr(defaults, key))
-        if v is not None:
-            values[key] = v
-    for key, rule in _ACCESS_TIMES.items():
-        f = c.number(t, "access", key, rule, getattr(defaults, key))
-        if f is not None:
-            values[key] = f
-    return AccessLimits(**values)
+    values = c.validate("access", t, ACCESS_KEYS)
+    codes = values.pop("function_codes", None)
+    return AccessLimits(function_codes=frozenset(KNOWN_FUNCTION_CODES if codes is None else codes), **values)
 
 
 def _parse_registers(c: Collector, t: dict[str, Any], access: AccessLimits) -> dict[str, Register]:
@@ -402,22 +374,17 @@ def _parse_register(c: Collector, key: str, rname: str, spec: Any, access: Acces
     if not isinstance(spec, dict):
         c.add(key, f"must be a table, got {type(spec).__name__}")
         return None
-    c.unknown(key, spec, _REGISTER_KEYS)
-    address = c.get(spec, key, "address", Key("int", rule=Range(0, ADDRESS_MAX)))
-    rtype = c.get(spec, key, "type", Key("str", choices=tuple(TYPES)))
-    scale = c.get(spec, key, "scale", Key("float", required=False, default=1.0, rule=POSITIVE))
+    values = c.validate(key, spec, REGISTER_KEYS)
+    rtype = values.get("type")
     if "word_order" in spec and rtype in TYPES and TYPES[rtype] == 1:
         c.add(f"{key}.word_order", f"only 32-bit registers have a word order; {rtype} is one word")
-    order = c.get(
-        spec, key, "word_order", Key("str", required=False, default="high_first", choices=WORD_ORDERS)
-    )
-    read_only = c.get(spec, key, "read_only", Key("bool", required=False, default=False))
-    idempotent = c.get(spec, key, "idempotent", Key("bool", required=False, default=False))
-    if read_only and idempotent:
+    if values.get("read_only") and values.get("idempotent"):
         c.add(f"{key}.idempotent", "applies to writes only; the register is read-only")
-    c.get(spec, key, "checked", Key("bool", required=False))
-    if None in (address, rtype, scale, order, read_only, idempotent):
+    needed = ("address", "type", "scale", "word_order", "read_only", "idempotent")
+    if any(values.get(k) is None for k in needed):
         return None
+    address, scale, order = values["address"], values["scale"], values["word_order"]
+    read_only, idempotent = values["read_only"], values["idempotent"]
     words = TYPES[rtype]
     if address + words - 1 > ADDRESS_MAX:
         c.add(
@@ -434,20 +401,19 @@ def _parse_control(
 ) -> ControlMap | None:
     """The control table; a role naming a register that is declared but invalid was
     reported already and is not reported again."""
-    allowed = set(CONTROL_REGISTER_ROLES + CONTROL_OPTIONAL_ROLES + CONTROL_VALUES + CONTROL_OPTIONAL_VALUES)
-    c.unknown("control", t, allowed)
+    c.unknown("control", t, CONTROL_KEYS)
     names: dict[str, str | None] = {}
     ok = True
     for role in CONTROL_REGISTER_ROLES + CONTROL_OPTIONAL_ROLES:
         value = t.get(role)
         names[role] = None
         if value is None:
-            if role in CONTROL_REGISTER_ROLES:
+            if CONTROL_KEYS[role].required:
                 c.add(f"control.{role}", "missing required key")
                 ok = False
             continue
         if not isinstance(value, str) or value not in regs:
-            if value not in declared:
+            if not isinstance(value, str) or value not in declared:
                 c.add(f"control.{role}", f"names no register in [registers]: {value!r}")
             ok = False
             continue
@@ -458,15 +424,18 @@ def _parse_control(
     creg = regs.get(names.get("control") or "")
     sreg = regs.get(names.get("status") or "")
     for key in CONTROL_VALUES + CONTROL_OPTIONAL_VALUES:
+        spec = CONTROL_KEYS[key]
         if key not in t:
-            if key in CONTROL_VALUES:
+            if spec.required:
                 c.add(f"control.{key}", "missing required key")
                 ok = False
             nums[key] = None
             continue
+        # the declared bounds narrowed to the register's width (enabled_mask's lower bound,
+        # at least one bit, has its own wording below)
         target = sreg if key.endswith("_mask") else creg
         hi = WORD_MAX if target is None or target.words == 1 else DWORD_MAX
-        nums[key] = c.value(f"control.{key}", t[key], Key("int", rule=Range(0, hi)))
+        nums[key] = c.value(f"control.{key}", t[key], replace(spec, rule=Range(0, hi)))
         if nums[key] is None:
             ok = False
     if nums.get("enabled_mask") == 0:
@@ -493,12 +462,12 @@ def _parse_control(
 
 
 def _parse_modes(c: Collector, t: dict[str, Any], control: ControlMap | None) -> dict[Mode, int]:
-    c.unknown("modes", t, set(MODE_KEYS))
+    c.unknown("modes", t, MODES_KEYS)
     modes: dict[Mode, int] = {}
     for key, value in t.items():
-        if key not in MODE_KEYS:
+        if key not in MODES_KEYS:
             continue
-        v = c.value(f"modes.{key}", value, Key("int", rule=Range(0, WORD_MAX)))
+        v = c.value(f"modes.{key}", value, MODES_KEYS[key])
         if v is not None:
             modes[MODE_KEYS[key]] = v
     if not t:
@@ -519,7 +488,7 @@ def _parse_init(c: Collector, t: dict[str, Any], regs: dict[str, Register]) -> d
         if reg.read_only:
             c.add(where, f"registers.{key} is read-only and cannot be initialised")
             continue
-        f = c.value(where, value, Key("float"))
+        f = c.value(where, value, _INIT_VALUE)
         if f is None:
             continue
         try:
@@ -534,12 +503,10 @@ def _parse_init(c: Collector, t: dict[str, Any], regs: dict[str, Register]) -> d
 def _parse_alarms(c: Collector, t: dict[str, Any]) -> dict[int, str]:
     out: dict[int, str] = {}
     for key, text in t.items():
-        try:
-            code = int(key, 0)
-        except ValueError:
+        if re.fullmatch(ALARM_CODE, key) is None:
             c.add(f"alarms.{key}", 'key must be an alarm code such as "0x0007" or "7"')
             continue
-        if c.value(f"alarms.{key}", text, Key("str")) is None:
+        if c.value(f"alarms.{key}", text, _ALARM_TEXT) is None:
             continue
-        out[code] = text
+        out[int(key, 0)] = text
     return out
