@@ -156,9 +156,13 @@ def write_setpoints(
         if a.mode is Mode.HOMING:
             _command_homing(ctx, a, owner, on_alarm)
             continue
+        if a.drive.state is not Lifecycle.ACTIVE:
+            # a drive that is off gets nothing; its command follows its actual position, so
+            # the first setpoint when it comes on starts there (no feed-forward jump)
+            a.cmd_counts, a.cmd_vel_counts_per_s = a.act_counts, 0.0
+            continue
         sp = a.setpoint(counts, vel, ctx.period_s, stop_decel_counts_per_s2(ctx, a))
-        if a.drive.state is Lifecycle.ACTIVE:
-            _write(a, sp, owner, on_alarm, "write refused")
+        _write(a, sp, owner, on_alarm, "write refused")
 
 
 def _command_homing(ctx: RunContext, a: Axis, owner: object, on_alarm: AlarmSink) -> None:

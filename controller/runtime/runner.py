@@ -169,6 +169,12 @@ class JobRunner:
         ctx.part_hook = self._part_hook
         ctx.unattended = self.opt.unattended
         ctx.sink = self._on_event
+        for a in ctx.axes.values():
+            # bumpless on an open machine: a drive that is on holds the last command it was
+            # sent (the job before left it there), one that is off stands where it is; the
+            # new motions start from there, never from 0
+            on = a.drive.state is Lifecycle.ACTIVE
+            ctx.motion[a.letter].reset(a.to_units(a.cmd_counts) if on else a.act)
         if referenced is not None:
             ctx.referenced = set(referenced.referenced)
             ctx.limits_armed = referenced.limits_armed
