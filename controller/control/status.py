@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections import deque
 from typing import Any
 
@@ -98,7 +99,9 @@ def _engine(engine: Any) -> dict[str, Any]:
 
 class EventLog:
     """The controller's bounded event log with sequence numbers: the cycle appends, readers
-    (the SSE stream, the terminal) take what is newer than the last they saw."""
+    (the SSE stream, the terminal) take what is newer than the last they saw.  Each entry
+    gets its ``seq`` and the wall-clock time it was logged (``time_unix_s``, for the HMI's
+    alarm list; ``t_s`` is the machine time)."""
 
     def __init__(self, size: int):
         self._lock = threading.Lock()
@@ -108,7 +111,7 @@ class EventLog:
     def append(self, entry: dict[str, Any]) -> None:
         with self._lock:
             self.latest += 1
-            self._events.append({**entry, "seq": self.latest})
+            self._events.append({**entry, "seq": self.latest, "time_unix_s": time.time()})
 
     def since(self, seq: int) -> list[dict[str, Any]]:
         """The events with a sequence number above ``seq`` (the oldest may have gone)."""

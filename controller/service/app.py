@@ -7,7 +7,8 @@ has the table of routes, bodies and answers.  The answers to errors, always JSON
 * ``400`` a malformed body (not JSON, a missing or extra field, a wrong type, a value out
   of range): ``{"error": ...}``;
 * ``401`` a request without the right ``Authorization: Bearer TOKEN`` when the service has a
-  token (nothing happens);
+  token (nothing happens); only the web HMI's own files (``/``, ``/ui/...``) are served
+  without it;
 * ``404`` an unknown record;
 * ``409`` a command that is illegal in the present state: ``{"error", "state", "command"}``;
 * ``422`` a job that does not validate: ``{"problems": [{"file", "key", "rule"}]}``.
@@ -36,9 +37,10 @@ from hobsync.controller.control.controller import MachineController
 from hobsync.controller.control.state import BadCommand, CommandRefused
 from hobsync.controller.errors import HobsyncError
 
-from .catalog import job_list, record_detail, record_list
+from .catalog import job_list, job_ref, record_detail, record_list
 from .profile_routes import profile_routes
 from .profile_store import ProfileStore
+from .web_routes import web_routes
 
 SSE_STATUS_EVERY_S = 0.05  #: the status snapshot goes out on the stream at 20 Hz
 SSE_PING_S = 15.0  #: a comment line keeps idle proxies from closing the stream
@@ -88,13 +90,19 @@ class TokenCheck:
         self.expected = f"Bearer {token}".encode()
 
     async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
-        if scope["type"] == "http":
+        if scope["type"] == "http" and not _public(scope.get("path", "")):
             given = dict(scope.get("headers") or ()).get(b"authorization", b"")
             if not hmac.compare_digest(given, self.expected):
                 answer = _error(401, "this service needs 'Authorization: Bearer TOKEN' (its --token-file)")
                 await answer(scope, receive, send)
                 return
         await self.app(scope, receive, send)
+
+
+def _public(path: str) -> bool:
+    """The web HMI's page and files (no machine data in them): served without the token;
+    the page sends it with every /api call."""
+    return path == "/" or path.startswith("/ui/")
 
 
 def _error(status: int, message: str, **fields: Any) -> JSONResponse:
@@ -117,6 +125,7 @@ def make_app(
     _reading_routes(app, ctl, job_dirs)
     _command_routes(app, ctl, job_dirs)
     profile_routes(app, store)
+    web_routes(app, ctl, store, job_dirs)
     return app
 
 
@@ -199,7 +208,7 @@ def _command_routes(app: FastAPI, ctl: MachineController, job_dirs: list[Path]) 
 
     @app.post("/api/job")
     def load(body: JobBody) -> Any:
-        problems = ctl.load(_job_ref(body.job, job_dirs))
+        problems = ctl.load(job_ref(body.job, job_dirs))
         if problems:
             return JSONResponse(
                 {"problems": [{"file": p.file, "key": p.key, "rule": p.rule} for p in problems]},
@@ -273,13 +282,3 @@ def _command_routes(app: FastAPI, ctl: MachineController, job_dirs: list[Path]) 
 def _loaded(ctl: MachineController) -> str | None:
     job = ctl.job
     return (job.name or job.file) if job is not None else None
-
-
-def _job_ref(ref: str, job_dirs: list[Path]) -> str:
-    """A job name of a local jobs folder to its path (the first folder that has it);
-    anything else as given (a path or a built-in name)."""
-    if "/" not in ref:
-        for d in job_dirs:
-            if (d / f"{ref}.toml").is_file():
-                return str(d / f"{ref}.toml")
-    return ref

@@ -11,7 +11,10 @@
 
 from __future__ import annotations
 
+import json
 import math
+import threading
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +23,7 @@ import numpy as np
 from hobsync.controller.config.loader import builtin_profiles
 from hobsync.controller.errors import HobsyncError
 
+INSPECTIONS_KEPT = 4  #: inspections kept in memory (the newest records' ones)
 NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 
 
@@ -36,7 +40,7 @@ def record_list(record_dir: Path) -> list[dict[str, Any]]:
     if not record_dir.is_dir():
         return out
     for p in sorted(record_dir.glob("*.npz")):
-        out.append({"name": p.stem, "open": False, "bytes": p.stat().st_size})
+        out.append({"name": p.stem, "open": False, "bytes": p.stat().st_size, **_list_meta(p)})
     for p in sorted(record_dir.glob("*.npz.part")):
         name = p.name.removesuffix(".npz.part")
         if not (record_dir / f"{name}.npz").exists():
@@ -44,12 +48,75 @@ def record_list(record_dir: Path) -> list[dict[str, Any]]:
     return out
 
 
-def record_detail(record_dir: Path, name: str) -> dict[str, Any] | None:
-    """The detail of record ``name`` (None: there is none of that name)."""
+def job_ref(ref: str, job_dirs: list[Path]) -> str:
+    """A job name of a local jobs folder to its path (the first folder that has it);
+    anything else as given (a path or a built-in name)."""
+    if "/" not in ref:
+        for d in job_dirs:
+            if (d / f"{ref}.toml").is_file():
+                return str(d / f"{ref}.toml")
+    return ref
+
+
+def record_path(record_dir: Path, name: str) -> Path | None:
+    """The completed record ``name`` in ``record_dir`` (None: no such record, or a name
+    that is not a plain record name)."""
     if not name or set(name) - NAME_CHARS or name.startswith("."):
         return None
     path = record_dir / f"{name}.npz"
-    if not path.is_file():
+    return path if path.is_file() else None
+
+
+class _Inspections:
+    """The inspection of a record, computed once per record version (it takes seconds):
+    the record's detail and its charts share it."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self._lock = threading.Lock()
+        self._kept: OrderedDict[tuple[str, int], Any] = OrderedDict()
+
+    def __call__(self, path: Path) -> Any:
+        from hobsync.controller.inspect import inspect_record
+
+        key = (str(path.resolve()), path.stat().st_mtime_ns)
+        with self._lock:
+            if key not in self._kept:
+                self._kept[key] = inspect_record(path)
+                while len(self._kept) > self.size:
+                    self._kept.popitem(last=False)
+            return self._kept[key]
+
+
+inspection_of = _Inspections(INSPECTIONS_KEPT)
+
+
+def _list_meta(path: Path) -> dict[str, Any]:
+    """What the record list shows of a record: its job, part, result and start time, read
+    from the meta alone (one member of the ``.npz``; the arrays are not read)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta_json"]))
+    except (OSError, KeyError, ValueError) as exc:
+        return {"error": f"unreadable: {exc}"}
+    if not isinstance(meta, dict):
+        return {"error": "unreadable: the meta is not a table"}
+    job = meta.get("job")
+    return jsonable(
+        {
+            "job": job.get("name") if isinstance(job, dict) else job,
+            "part": meta.get("part"),
+            "dry_run": bool(meta.get("dry_run")),
+            "result": meta.get("result") if isinstance(meta.get("result"), dict) else None,
+            "modified_unix_s": path.stat().st_mtime,
+        }
+    )
+
+
+def record_detail(record_dir: Path, name: str) -> dict[str, Any] | None:
+    """The detail of record ``name`` (None: there is none of that name)."""
+    path = record_path(record_dir, name)
+    if path is None:
         return None
     from hobsync.controller.record.recorder import load
     from hobsync.controller.record.summary import summarize_record
@@ -70,10 +137,8 @@ def record_detail(record_dir: Path, name: str) -> dict[str, Any] | None:
     elif meta.get("dry_run"):
         detail["inspection_note"] = "a dry run cuts nothing"
     else:
-        from hobsync.controller.inspect import inspect_record
-
         try:
-            detail["inspection"] = inspect_record(path).to_dict()
+            detail["inspection"] = inspection_of(path).to_dict()
         except HobsyncError as exc:
             detail["inspection_note"] = f"inspection not possible: {exc}"
     return jsonable(detail)

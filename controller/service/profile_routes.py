@@ -2,8 +2,9 @@
 :class:`~.profile_store.ProfileStore` (its module docstring has the rules).
 
 * ``GET /api/profiles/{kind}``: the names, built-in and local.
-* ``GET /api/profiles/{kind}/{name}``: ``{"kind", "name", "source", "text", "data", "etag"}``
-  and the ``ETag`` header.
+* ``GET /api/profiles/{kind}/{name}``: ``{"kind", "name", "source", "text", "data",
+  "inherited", "etag"}`` and the ``ETag`` header (``inherited``: the document merged with
+  its ``extends`` chain, or None).
 * ``PUT /api/profiles/{kind}/{name}`` with ``{"text": TOML}`` or ``{"data": {...}}`` (a JSON
   object, written as TOML) and ``If-Match: ETAG`` when the profile exists: 200 with the new
   ETag; 422 ``{"problems": [...]}`` and nothing written; 409 a stale or missing ETag

@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from hobsync.controller.config.collector import read_toml
-from hobsync.controller.config.loader import builtin_dir
+from hobsync.controller.config.loader import Loader, builtin_dir
 from hobsync.controller.config.profiles import load_gear, load_hob, load_job, load_machine
 from hobsync.controller.errors import HobsyncError, Problem, ProfileError
 
@@ -127,12 +127,18 @@ class ProfileStore:
             doc: Any = read_toml(path)
         except ProfileError:
             doc = None
+        inherited = None
+        if isinstance(doc, dict) and isinstance(doc.get(kind), dict) and "extends" in doc[kind]:
+            # the values the profile takes from its extends chain (an HMI shows them as
+            # defaults); None when the chain does not resolve (a save says why)
+            inherited = Loader().read(path, self._folder(kind), kind)
         return {
             "kind": kind,
             "name": name,
             "source": source,
             "text": text,
             "data": doc,
+            "inherited": inherited,
             "etag": etag_of(data),
         }
 
