@@ -41,11 +41,49 @@ def cmd_setup(args: argparse.Namespace) -> int:
         method, feed = Method(args.method), FeedDirection(args.feed)
         title = f"{args.gear} + {args.hob}"
     sheet = setup_sheet(gear, hob, method=method, feed=feed)
+    if args.job:  # the process data of the job on its machine
+        from hobsync.controller.config.plan import JobPlan
+
+        sheet.update(JobPlan.of(job).cutting_data())
     if args.json:
         print(json.dumps(sheet, indent=2))
     else:
         _print_sheet(title, sheet)
+        if "cuts" in sheet:
+            _print_cutting(sheet)
     return EXIT_OK
+
+
+def _print_cutting(s: dict[str, Any]) -> None:
+    """The cutting data, one column per cut, then the times (JobPlan.cutting_data)."""
+    from rich.table import Table
+
+    cuts = s["cuts"]
+    t = Table(title="Cutting data (axial passes at 100 % overrides)")
+    t.add_column("quantity")
+    for i, c in enumerate(cuts):
+        t.add_column(c["name"] or f"cut {i + 1}", justify="right")
+    rows = [
+        ("depth, mm", "depth_mm", 3),
+        ("cutting speed v_c, m/min", "cutting_speed_m_per_min", 1),
+        ("hob, rpm", "hob_rpm", 1),
+        ("table, rpm", "table_rpm", 4),
+        ("feed, mm per table rev", "feed_mm_per_rev", 3),
+        ("Z feed, mm/min", "feed_mm_per_min", 2),
+        ("approach = overrun, mm", "approach_mm", 3),
+        ("Z start, mm", "z_start_mm", 3),
+        ("Z end, mm", "z_end_mm", 3),
+        ("X at depth, mm", "x_depth_mm", 3),
+        ("cutting time, s", "time_s", 1),
+    ]
+    for label, key, nd in rows:
+        t.add_row(label, *(f"{c[key]:.{nd}f}" for c in cuts))
+    con = console()
+    con.print(t)
+    con.print(
+        f"cutting time per part {s['time_per_part_s']:.1f} s; {s['parts']} part(s): "
+        f"{s['time_total_s']:.1f} s (axial passes only: rapids, ramps and prompts come on top)"
+    )
 
 
 def _print_sheet(title: str, s: dict[str, Any]) -> None:

@@ -251,10 +251,12 @@ class JobPlan:
 
     # -- the cutting data of the setup sheet ------------------------------------------------
     def cutting_data(self) -> dict[str, Any]:
-        """The shop's cutting data of the job on its machine: per cut the speeds, the feed,
-        the Z and X positions and the pass time; the approach and the cutting times.  The
-        times are those of the axial passes at 100 % overrides (what :meth:`time_left_s`
-        counts down); rapids, ramps and prompts come on top."""
+        """The shop's cutting data of the job on its machine (``hobsync setup JOB``, the HMI's
+        jobs page): per cut the speeds, the feed, the Z and X positions and the pass time;
+        then the time per part and per job.  The approach (before the face) and the overrun
+        (after it) are the same length, :attr:`approach_mm`.  The times are those of the
+        axial passes at 100 % overrides (what :meth:`time_left_s` counts down); rapids,
+        ramps and prompts come on top."""
         j = self.job
         d_a0 = j.hob.outside_diameter_mm
         cuts = []
@@ -264,25 +266,25 @@ class JobPlan:
                 {
                     "name": cut.name,
                     "depth_mm": cut.depth_mm,
-                    "hob_speed_rpm": cut.hob_speed_rpm,
+                    "hob_rpm": cut.hob_speed_rpm,
                     "table_rpm": self.table_rpm(i),
                     "cutting_speed_m_per_min": math.pi * d_a0 * cut.hob_speed_rpm / 1000.0,
                     "feed_mm_per_rev": cut.feed_mm_per_rev,
                     "feed_mm_per_min": self.feed_mm_per_s(i) * 60.0,
+                    "approach_mm": self.approach_mm,
+                    "overrun_mm": self.approach_mm,
                     "z_start_mm": z0,
                     "z_end_mm": z1,
                     "x_depth_mm": self.x_depth(i),
-                    "pass_time_s": self.pass_time_s(i),
+                    "time_s": self.pass_time_s(i),
                 }
             )
-        per_part = sum(c["pass_time_s"] for c in cuts)
         return {
             "cuts": cuts,
-            "approach_mm": self.approach_mm,
             "pass_length_mm": self.pass_length_mm,
             "x_touch_mm": self.x_touch,
             "x_clear_mm": self.x_clear,
             "parts": j.parts,
-            "cutting_time_per_part_s": per_part,
-            "cutting_time_s": self.time_left_s(0, 0, 0.0),
+            "time_per_part_s": sum(c["time_s"] for c in cuts),
+            "time_total_s": self.time_left_s(0, 0, 0.0),
         }

@@ -82,17 +82,17 @@ function sheetTables(s) {
   const cuts = el("table", { class: "grid", id: "j-cutting" },
     el("thead", {}, el("tr", {}, ["cut", "depth mm", "hob rpm", "table rpm", "v_c m/min", "feed mm/rev", "feed mm/min", "Z start → end mm", "X mm", "pass"].map((t) => el("th", { text: t })))),
     el("tbody", {}, c.cuts.map((k) => el("tr", {},
-      el("td", { text: k.name }), el("td", { class: "num", text: fmt(k.depth_mm, 2) }), el("td", { class: "num", text: fmt(k.hob_speed_rpm, 1) }),
+      el("td", { text: k.name }), el("td", { class: "num", text: fmt(k.depth_mm, 2) }), el("td", { class: "num", text: fmt(k.hob_rpm, 1) }),
       el("td", { class: "num", text: fmt(k.table_rpm, 3) }), el("td", { class: "num", text: fmt(k.cutting_speed_m_per_min, 1) }),
       el("td", { class: "num", text: fmt(k.feed_mm_per_rev, 2) }), el("td", { class: "num", text: fmt(k.feed_mm_per_min, 1) }),
       el("td", { class: "num", text: `${fmt(k.z_start_mm, 2)} → ${fmt(k.z_end_mm, 2)}` }), el("td", { class: "num", text: fmt(k.x_depth_mm, 3) }),
-      el("td", { class: "num", text: duration(k.pass_time_s) })))));
+      el("td", { class: "num", text: duration(k.time_s) })))));
   const times = table([
-    ["approach (each end)", c.approach_mm, "mm"],
+    ["approach = overrun", c.cuts[0].approach_mm, "mm"],
     ["X touch / clear", `${fmt(c.x_touch_mm, 3)} / ${fmt(c.x_clear_mm, 3)}`, "mm"],
     ["parts", c.parts, ""],
-    ["cutting time per part", duration(c.cutting_time_per_part_s), "axial passes at 100 %"],
-    ["cutting time, whole job", duration(c.cutting_time_s), "axial passes at 100 %"],
+    ["cutting time per part", duration(c.time_per_part_s), "axial passes at 100 %"],
+    ["cutting time, whole job", duration(c.time_total_s), "axial passes at 100 %"],
   ]);
   times.id = "j-times";
   return [el("div", { class: "columns" }, geometry, times), cuts];

@@ -75,10 +75,10 @@ def test_the_setup_sheet_and_cutting_data_of_a_job(svc) -> None:
     assert cut["table_rpm"] == pytest.approx(900 / 30)
     assert cut["feed_mm_per_min"] == pytest.approx(2.0 * 30)
     assert cut["cutting_speed_m_per_min"] == pytest.approx(math.pi * 55.0 * 900 / 1000)
-    approach = s["cutting"]["approach_mm"]
+    approach = cut["approach_mm"]
     assert cut["z_start_mm"] == pytest.approx(6.0 + approach) and cut["z_end_mm"] == pytest.approx(-approach)
-    assert cut["pass_time_s"] == pytest.approx((6.0 + 2 * approach) / (2.0 * 30) * 60)
-    assert s["cutting"]["cutting_time_s"] == pytest.approx(cut["pass_time_s"])
+    assert cut["time_s"] == pytest.approx((6.0 + 2 * approach) / (2.0 * 30) * 60)
+    assert s["cutting"]["time_total_s"] == pytest.approx(cut["time_s"]) == s["cutting"]["time_per_part_s"]
     # a job that does not validate: every problem, as for a load
     bad = svc.get("/api/jobs/no-such-job/sheet")
     assert bad.status_code == 422 and bad.json()["problems"][0]["rule"].startswith("undefined reference")
