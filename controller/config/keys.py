@@ -220,10 +220,23 @@ CUT_KEYS: dict[str, Key] = {
     "feed_mm_per_rev": Key(
         "float", rule=Range(0.001, 100), unit="mm/rev", doc="axial feed per work revolution"
     ),
-    "hob_speed_rpm": Key("float", rule=Range(0.1, 20_000), unit="rpm"),
+    "hob_speed_rpm": Key(
+        "float", required=False, rule=Range(0.1, 20_000), unit="rpm", doc="or cutting_speed_m_per_min"
+    ),
+    "cutting_speed_m_per_min": Key(
+        "float",
+        required=False,
+        rule=Range(1, 2000),
+        unit="m/min",
+        doc="cutting speed at the hob's outside diameter, v_c = pi d_a0 n / 1000 (or hob_speed_rpm)",
+    ),
     "method": Key("str", required=False, choices=("climb", "conventional")),
     "feed_direction": Key("str", required=False, choices=("down", "up")),
 }
+
+#: a cut gives exactly one of these: its hob speed, or its cutting speed (the hob's outside
+#: diameter turns one into the other)
+CUT_SPEED_KEYS = ("hob_speed_rpm", "cutting_speed_m_per_min")
 
 CROWNING_KEYS: dict[str, Key] = {
     "amount_um": Key("float", rule=Range(0, 1000), unit="µm", doc="lead crowning C_beta per flank"),

@@ -99,9 +99,10 @@ class Cut:
     name: str
     depth_mm: float
     feed_mm_per_rev: float
-    hob_speed_rpm: float
+    hob_speed_rpm: float  #: as given, or from the cutting speed given
     method: Method
     feed_direction: FeedDirection
+    cutting_speed_m_per_min: float | None = None  #: as given (None: the hob speed was given)
 
 
 @dataclass(frozen=True)

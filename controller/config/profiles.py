@@ -31,6 +31,7 @@ from .keys import (
     BUS_KEYS,
     CROWNING_KEYS,
     CUT_KEYS,
+    CUT_SPEED_KEYS,
     DIAGONAL_KEYS,
     GEAR_KEYS,
     HOB_KEYS,
@@ -295,7 +296,11 @@ def resolve_path(ref: str, kind: str) -> Path:
 
 
 # -- job -------------------------------------------------------------------------------------
-def _cuts(c: Collector, doc: dict[str, Any], method: Method, feed: FeedDirection) -> list[Cut]:
+def _cuts(
+    c: Collector, doc: dict[str, Any], method: Method, feed: FeedDirection, hob: Hob | None
+) -> list[Cut]:
+    """The ``[[cuts]]``; a cutting speed becomes the hob speed at the hob's outside
+    diameter, n = 1000 v_c / (pi d_a0) (without a valid hob: its problem is said)."""
     cuts: list[Cut] = []
     raw = doc.get("cuts", [])
     if not isinstance(raw, list) or not raw:
@@ -303,17 +308,26 @@ def _cuts(c: Collector, doc: dict[str, Any], method: Method, feed: FeedDirection
         return cuts
     for i, t in enumerate(raw):
         v = c.validate(f"cuts[{i}]", t, CUT_KEYS)
-        if len(v) == len(CUT_KEYS):
-            cuts.append(
-                Cut(
-                    v["name"] or f"cut {i + 1}",
-                    v["depth_mm"],
-                    v["feed_mm_per_rev"],
-                    v["hob_speed_rpm"],
-                    Method(v["method"]) if v["method"] else method,
-                    FeedDirection(v["feed_direction"]) if v["feed_direction"] else feed,
-                )
+        given = [k for k in CUT_SPEED_KEYS if isinstance(t, dict) and k in t]
+        if len(given) != 1:
+            got = "both" if given else "neither"
+            c.add(f"cuts[{i}]", f"give exactly one of {' and '.join(CUT_SPEED_KEYS)}, got {got}")
+            continue
+        if len(v) != len(CUT_KEYS) or v[given[0]] is None or hob is None:
+            continue
+        v_c = v["cutting_speed_m_per_min"]
+        rpm = v["hob_speed_rpm"] if v_c is None else 1000.0 * v_c / (math.pi * hob.outside_diameter_mm)
+        cuts.append(
+            Cut(
+                v["name"] or f"cut {i + 1}",
+                v["depth_mm"],
+                v["feed_mm_per_rev"],
+                rpm,
+                Method(v["method"]) if v["method"] else method,
+                FeedDirection(v["feed_direction"]) if v["feed_direction"] else feed,
+                v_c,
             )
+        )
     return cuts
 
 
@@ -375,10 +389,10 @@ def load_job(path: Path | str, *, machine_rules: bool = True) -> Job:
             refs[key] = (p, loader(p, lo))
     method = Method(j.get("method") or "climb")
     feed = FeedDirection(j.get("feed_direction") or "down")
-    cuts = _cuts(c, doc, method, feed)
-    extras = _extras(c, doc)
     gear = refs.get("gear", (None, None))[1]
     hob = refs.get("hob", (None, None))[1]
+    cuts = _cuts(c, doc, method, feed, hob)
+    extras = _extras(c, doc)
     machine = refs.get("machine", (None, None))[1]
     if gear is not None and hob is not None:
         _mesh_problems(c, gear, hob, cuts)

@@ -128,25 +128,36 @@ def _speed_problems(job: Job, plan: JobPlan) -> list[Problem]:
     b, c, z = m.axes["B"], m.axes["C"], m.axes["Z"]
     ratio = job.hob.starts / job.gear.teeth
     hob_max_rpm = min(b.max_speed, c.max_speed / ratio)
+    # a cut given by its cutting speed is told the highest cutting speed (same hob)
+    v_c_per_rpm = math.pi * job.hob.outside_diameter_mm / 1000.0
     out: list[Problem] = []
     for i, cut in enumerate(job.cuts):
+        by_v_c = cut.cutting_speed_m_per_min is not None
+        key = f"cuts[{i}].{'cutting_speed_m_per_min' if by_v_c else 'hob_speed_rpm'}"
+        given = (
+            f"{cut.cutting_speed_m_per_min:g} m/min ({cut.hob_speed_rpm:.4g} rpm)"
+            if by_v_c
+            else (f"{cut.hob_speed_rpm:g} rpm")
+        )
+        most = f"at most {hob_max_rpm:.4g} rpm" + (
+            f" = {hob_max_rpm * v_c_per_rpm:.4g} m/min" if by_v_c else ""
+        )
         table_rpm = plan.table_rpm(i)
         if table_rpm > c.max_speed:
             out.append(
                 Problem(
                     job.file,
-                    f"cuts[{i}].hob_speed_rpm",
-                    f"{cut.hob_speed_rpm:g} rpm turns the table at {table_rpm:.2f} rpm, above "
-                    f"axes.C.max_speed {c.max_speed:g} rpm of {m.file}: at most {hob_max_rpm:.4g} rpm",
+                    key,
+                    f"{given} turns the table at {table_rpm:.2f} rpm, above "
+                    f"axes.C.max_speed {c.max_speed:g} rpm of {m.file}: {most}",
                 )
             )
         if cut.hob_speed_rpm > b.max_speed:
             out.append(
                 Problem(
                     job.file,
-                    f"cuts[{i}].hob_speed_rpm",
-                    f"{cut.hob_speed_rpm:g} rpm is above axes.B.max_speed {b.max_speed:g} rpm of {m.file}: "
-                    f"at most {hob_max_rpm:.4g} rpm",
+                    key,
+                    f"{given} is above axes.B.max_speed {b.max_speed:g} rpm of {m.file}: {most}",
                 )
             )
         vz_mm_per_min = plan.feed_mm_per_s(i) * 60.0

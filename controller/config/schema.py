@@ -41,6 +41,7 @@ from .keys import (
     BUS_KEYS,
     CROWNING_KEYS,
     CUT_KEYS,
+    CUT_SPEED_KEYS,
     DIAGONAL_KEYS,
     GEAR_KEYS,
     HOB_KEYS,
@@ -241,11 +242,16 @@ def _machine(complete: bool) -> dict[str, Any]:
     return _document(tables, required)
 
 
+def _cut_schema() -> dict[str, Any]:
+    """A ``[[cuts]]`` table: its keys, and exactly one of its speed keys."""
+    return {**table_schema(CUT_KEYS), "oneOf": [{"required": [k]} for k in CUT_SPEED_KEYS]}
+
+
 def _job(complete: bool) -> dict[str, Any]:
     tables = {
         "job": table_schema(JOB_KEYS, complete=complete),
         # an array replaces the base's: its tables are complete also in a profile that extends
-        "cuts": {"type": "array", "minItems": 1, "items": table_schema(CUT_KEYS)},
+        "cuts": {"type": "array", "minItems": 1, "items": _cut_schema()},
         "crowning": table_schema(CROWNING_KEYS, complete=complete),
         "taper": table_schema(TAPER_KEYS, complete=complete),
         "diagonal": table_schema(DIAGONAL_KEYS, complete=complete),

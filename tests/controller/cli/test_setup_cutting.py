@@ -60,3 +60,43 @@ def test_the_table_is_printed(capsys) -> None:
     assert main(["setup", "example-quick"]) == 0
     out = capsys.readouterr().out
     assert "Cutting data" in out and "155.5" in out and "cutting time per part 39.6 s" in out
+
+
+def _cut_job(tmp_path, speed: str):
+    p = tmp_path / "vc.toml"
+    p.write_text(
+        '[job]\nextends = "example-quick"\n[[cuts]]\ndepth_mm = 4.5\nfeed_mm_per_rev = 2.0\n' + speed + "\n"
+    )
+    return p
+
+
+def test_a_cut_given_by_its_cutting_speed(capsys, tmp_path) -> None:
+    by_rpm = _setup(capsys, "example-quick")["cuts"][0]
+    v_c = 120.0
+    s = _setup(capsys, str(_cut_job(tmp_path, f"cutting_speed_m_per_min = {v_c}")))
+    cut = s["cuts"][0]
+    rpm = 1000 * v_c / (math.pi * 55.0)  # the hob's outside diameter
+    assert cut["hob_rpm"] == pytest.approx(rpm) and cut["cutting_speed_m_per_min"] == pytest.approx(v_c)
+    assert cut["table_rpm"] == pytest.approx(rpm / 30)
+    assert cut["time_s"] == pytest.approx(by_rpm["time_s"] * 900 / rpm)
+
+
+@pytest.mark.parametrize(
+    ("speed", "rule"),
+    [
+        ("hob_speed_rpm = 900.0\ncutting_speed_m_per_min = 150.0", "got both"),
+        ("", "got neither"),
+    ],
+)
+def test_exactly_one_speed(capsys, tmp_path, speed: str, rule: str) -> None:
+    assert main(["check", str(_cut_job(tmp_path, speed))]) == 2
+    err = capsys.readouterr().err
+    assert "cuts[0]: give exactly one of hob_speed_rpm and cutting_speed_m_per_min" in err and rule in err
+
+
+def test_a_cutting_speed_too_fast_is_told_the_highest(capsys, tmp_path) -> None:
+    assert main(["check", str(_cut_job(tmp_path, "cutting_speed_m_per_min = 1500.0"))]) == 2
+    err = capsys.readouterr().err
+    # the built-in machine: B 1500 rpm, C 40 rpm; z30, 1 start: the hob at most 1200 rpm
+    highest = 1200 * math.pi * 55.0 / 1000
+    assert "cuts[0].cutting_speed_m_per_min" in err and f"at most 1200 rpm = {highest:.4g} m/min" in err
