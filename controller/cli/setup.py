@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 from hobsync.controller.errors import UsageError
 
-from .common import EXIT_OK, console
+from .common import EXIT_BAD_INPUT, EXIT_OK, console
 
 
 def register(sub: Any) -> None:
@@ -20,6 +21,7 @@ def register(sub: Any) -> None:
     s.add_argument("--method", choices=("climb", "conventional"), default="climb")
     s.add_argument("--feed", choices=("down", "up"), default="down")
     s.add_argument("--json", action="store_true", help="machine-readable output")
+    s.add_argument("--strict", action="store_true", help="warnings (undercut, no hunting tooth, ...) exit 2")
     s.set_defaults(handler=cmd_setup)
 
 
@@ -40,18 +42,31 @@ def cmd_setup(args: argparse.Namespace) -> int:
         hobbing_relation(gear, hob)  # KinematicsError -> exit 2 with both numbers
         method, feed = Method(args.method), FeedDirection(args.feed)
         title = f"{args.gear} + {args.hob}"
+    from hobsync.controller.kinematics.checks import pair_warnings
+
     sheet = setup_sheet(gear, hob, method=method, feed=feed)
+    warnings = pair_warnings(gear, hob)
     if args.job:  # the process data of the job on its machine
         from hobsync.controller.config.plan import JobPlan
 
-        sheet.update(JobPlan.of(job).cutting_data())
+        plan = JobPlan.of(job)
+        sheet.update(plan.cutting_data())
+        warnings = plan.warnings()
+    sheet["warnings"] = [w.to_json() for w in warnings]
     if args.json:
         print(json.dumps(sheet, indent=2))
     else:
         _print_sheet(title, sheet)
         if "cuts" in sheet:
             _print_cutting(sheet)
-    return EXIT_OK
+        print_warnings(warnings)
+    return EXIT_BAD_INPUT if args.strict and warnings else EXIT_OK
+
+
+def print_warnings(warnings: list[Any]) -> None:
+    """The shop warnings, one line each (stderr: they are not the sheet)."""
+    for w in warnings:
+        print(f"warning: {w.key}: {w.message}", file=sys.stderr)
 
 
 def _print_cutting(s: dict[str, Any]) -> None:

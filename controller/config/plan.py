@@ -32,6 +32,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from hobsync.controller.kinematics.checks import ShopWarning, pair_warnings, shift_range
 from hobsync.controller.kinematics.hobbing import HobbingRelation, hob_rotation_sign, hobbing_relation
 
 from .model import Job
@@ -288,3 +289,11 @@ class JobPlan:
             "time_per_part_s": sum(c["time_s"] for c in cuts),
             "time_total_s": self.time_left_s(0, 0, 0.0),
         }
+
+    def warnings(self) -> list[ShopWarning]:
+        """What a shop wants to hear of this job (:mod:`hobsync.controller.kinematics.checks`):
+        the pair's hunting tooth, undercut and pointed tip, and the hob shift range."""
+        found = pair_warnings(self.job.gear, self.job.hob)
+        walk = shift_range(self.job.hob, self.max_depth_mm, self.y_walk())
+        return found + ([walk] if walk is not None else [])
+

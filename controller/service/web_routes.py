@@ -8,8 +8,9 @@
 * ``GET /api/machine``: the machine's name, its axes and units, the override limits, the
   legal commands per state (the state machine's table, for the buttons).
 * ``GET /api/jobs/{name}/sheet``: a job's setup sheet (the same as ``hobsync setup
-  --json``), its cutting data (:meth:`~hobsync.controller.config.plan.JobPlan.cutting_data`)
-  and the profiles it uses, each as ``{"kind", "name", "source"}`` for the profile API.
+  --json``), its cutting data (:meth:`~hobsync.controller.config.plan.JobPlan.cutting_data`),
+  its shop warnings (undercut, no hunting tooth, ...) and the profiles it uses, each as
+  ``{"kind", "name", "source"}`` for the profile API.
 * ``GET /api/records/{name}/inspection.png`` and ``.../motion.png``: the inspection's
   profile, helix and pitch charts and the record's motion plot (matplotlib, as
   ``hobsync inspect --plot`` and ``hobsync replay --plot`` draw them).
@@ -106,11 +107,13 @@ def job_sheet(ref: str, store: ProfileStore) -> dict[str, Any]:
     from hobsync.controller.kinematics.setup_sheet import setup_sheet
 
     job = load_job(resolve_path(ref, "jobs"))
+    plan = JobPlan.of(job)
     return jsonable(
         {
             "job": job.name or Path(job.file).stem,
             "setup": setup_sheet(job.gear, job.hob, method=job.method, feed=job.feed_direction),
-            "cutting": JobPlan.of(job).cutting_data(),
+            "cutting": plan.cutting_data(),
+            "warnings": [w.to_json() for w in plan.warnings()],
             "profiles": {
                 "job": _profile_ref("job", job.file, store),
                 "gear": _profile_ref("gear", job.gear_file, store),

@@ -46,7 +46,9 @@ function mountJob(root, ctx, name) {
     el("section", { class: "panel wide" }, tabs, editor));
 
   get(`/api/jobs/${encodeURIComponent(name)}/sheet`).then((s) => {
-    sheetBox.replaceChildren(el("p", { id: "j-title", text: s.job }), ...sheetTables(s));
+    sheetBox.replaceChildren(el("p", { id: "j-title", text: s.job }),
+      el("ul", { id: "j-warnings", class: "warnings" }, s.warnings.map((w) => el("li", { text: `${w.key}: ${w.message}` }))),
+      ...sheetTables(s));
     const kinds = ["job", "gear", "hob"];
     tabs.replaceChildren(...kinds.map((kind) => el("button", {
       type: "button", role: "tab", class: "tab", id: `tab-${kind}`,

@@ -260,7 +260,12 @@ def test_jobs_page_shows_the_setup_sheet(svc, page) -> None:
     cutting = pg.text_content("#j-cutting")
     assert "30.000" in cutting and "60.0" in cutting, cutting  # table rpm, Z feed mm/min
     assert "40 s" in pg.text_content("#j-times")  # 39.6 s of axial pass
+    assert pg.locator("#j-warnings li").count() == 0
     _shot(pg, "jobs")
+    # a 2-start hob on 30 teeth: the shop is told there is no hunting tooth
+    pg.goto(f"{svc.url}/#/jobs/example-diagonal-crowned")
+    pg.wait_for_selector("#j-warnings li")
+    assert "no hunting tooth" in pg.text_content("#j-warnings")
 
 
 def _completed_records(svc) -> list[str]:

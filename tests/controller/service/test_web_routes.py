@@ -66,7 +66,7 @@ def test_the_machine_and_its_command_table(svc) -> None:
 
 def test_the_setup_sheet_and_cutting_data_of_a_job(svc) -> None:
     s = svc.get("/api/jobs/example-quick/sheet").json()
-    assert s["setup"]["ratio"]["exact"] == "-1/30"
+    assert s["setup"]["ratio"]["exact"] == "-1/30" and s["warnings"] == []
     assert s["profiles"]["gear"] == {"kind": "gear", "name": "helical-rh-m2-z30-b20-f6", "source": "built-in"}
     assert s["profiles"]["hob"]["name"] == "hob-m2-1start-rh"
     (cut,) = s["cutting"]["cuts"]
