@@ -22,6 +22,11 @@ def register(sub: Any) -> None:
     s.add_argument("--feed", choices=("down", "up"), default="down")
     s.add_argument("--json", action="store_true", help="machine-readable output")
     s.add_argument("--strict", action="store_true", help="warnings (undercut, no hunting tooth, ...) exit 2")
+    shop = s.add_argument_group("the shop's values for the Sec. 5 rows (else examples, marked so)")
+    shop.add_argument("--span-measured", type=float, metavar="MM", help="a measured span W_k: the infeed")
+    shop.add_argument("--center-distance-change", type=float, metavar="MM", help="dD: the backlash")
+    shop.add_argument("--shaft-angle-error", type=float, metavar="DEG", help="a swivel set wrong by this")
+    shop.add_argument("--resharpened-od", type=float, metavar="MM", help="the hob's outside diameter now")
     s.set_defaults(handler=cmd_setup)
 
 
@@ -44,7 +49,7 @@ def cmd_setup(args: argparse.Namespace) -> int:
         title = f"{args.gear} + {args.hob}"
     from hobsync.controller.kinematics.checks import pair_warnings
 
-    sheet = setup_sheet(gear, hob, method=method, feed=feed)
+    sheet = setup_sheet(gear, hob, method=method, feed=feed, shop=_shop_inputs(args, hob))
     warnings = pair_warnings(gear, hob)
     if args.job:  # the process data of the job on its machine
         from hobsync.controller.config.plan import JobPlan
@@ -61,6 +66,38 @@ def cmd_setup(args: argparse.Namespace) -> int:
             _print_cutting(sheet)
         print_warnings(warnings)
     return EXIT_BAD_INPUT if args.strict and warnings else EXIT_OK
+
+
+def _shop_inputs(args: argparse.Namespace, hob: Any) -> Any:
+    """The shop's values, checked (UsageError: exit 2, naming the option)."""
+    import math
+
+    from hobsync.controller.kinematics.setup_sheet import ShopInputs
+
+    od_lo_mm = hob.pitch_diameter_mm - 2 * hob.normal_module_mm
+    checks = (
+        ("--span-measured", args.span_measured, lambda v: v > 0, "must be > 0 mm"),
+        (
+            "--center-distance-change",
+            args.center_distance_change,
+            lambda v: abs(v) <= 5,
+            "must be in [-5, 5] mm",
+        ),
+        ("--shaft-angle-error", args.shaft_angle_error, lambda v: abs(v) <= 10, "must be in [-10, 10] deg"),
+        (
+            "--resharpened-od",
+            args.resharpened_od,
+            lambda v: od_lo_mm < v <= hob.outside_diameter_mm,
+            f"must be in ({od_lo_mm:g}, {hob.outside_diameter_mm:g}] mm (below the hob's outside diameter, "
+            "above its root)",
+        ),
+    )
+    for option, value, ok, rule in checks:
+        if value is not None and not (math.isfinite(value) and ok(value)):
+            raise UsageError(f"{option} {value:g}: {rule}")
+    return ShopInputs(
+        args.center_distance_change, args.span_measured, args.shaft_angle_error, args.resharpened_od
+    )
 
 
 def print_warnings(warnings: list[Any]) -> None:
@@ -125,9 +162,9 @@ def _geometry_rows(s: dict[str, Any], f: Any) -> list[tuple[str, str, str]]:
     return [
         ("table : hob ratio (exact)", s["ratio"]["exact"], "N'/N, sign per docs/sign-conventions.md"),
         (
-            "(1.11) omega'/omega  vs  N/N'",
-            f"{s['ratio']['eq_1_11']:.9f} vs {s['ratio']['teeth_over_starts']:.9f}",
-            "(1.11), (5.2)",
+            "(1.11) |omega'/omega| = N/N'",
+            f"{abs(s['ratio']['eq_1_11']):.9f} = {s['ratio']['teeth_over_starts']:.9f}",
+            "(1.11), (5.2); the sense is in the ratio's sign",
         ),
         (
             "normal base pitch gear / hob, mm",
@@ -171,27 +208,31 @@ def _geometry_rows(s: dict[str, Any], f: Any) -> list[tuple[str, str, str]]:
 
 def _shop_rows(s: dict[str, Any]) -> list[tuple[str, str, str]]:
     sh = s["shop"]
+    bl, sp, wr, rs = sh["backlash"], sh["infeed_from_span"], sh["wrong_shaft_angle"], sh["resharpened_hob"]
+
+    def src(row: dict[str, Any], eq: str, option: str) -> str:
+        return f"{eq}; example value ({option} gives yours)" if row["example"] else f"{eq}; your {option}"
+
     return [
         (
-            f"backlash for dD = {sh['backlash']['delta_center_distance_mm']} mm",
-            f"{sh['backlash']['normal_thickness_change_mm'] * 1000:.2f} um",
-            "(5.28)",
+            f"backlash for dD = {bl['delta_center_distance_mm']:g} mm",
+            f"{bl['normal_thickness_change_mm'] * 1000:.2f} um normal thickness",
+            src(bl, "(5.28)", "--center-distance-change"),
         ),
         (
-            f"infeed for span +{sh['infeed_from_span']['span_error_mm']} mm",
-            f"{sh['infeed_from_span']['infeed_correction_mm']:.4f} mm",
-            "(5.28) on W_k",
+            f"infeed for W_{sp['span_teeth']} = {sp['span_measured_mm']:.4f} mm ({sp['span_error_mm']:+.4f})",
+            f"{sp['infeed_correction_mm']:+.4f} mm X (- = deeper)",
+            src(sp, "(5.28) on W_k", "--span-measured"),
         ),
         (
-            f"Sigma wrong by {sh['wrong_shaft_angle']['shaft_angle_error_deg']} deg",
-            f"{sh['wrong_shaft_angle']['normal_thickness_change_mm'] * 1000:.2f} um thickness",
-            "Sec. 5 example",
+            f"Sigma wrong by {wr['shaft_angle_error_deg']:g} deg",
+            f"{wr['normal_thickness_change_mm'] * 1000:.2f} um thickness",
+            src(wr, "Sec. 5", "--shaft-angle-error"),
         ),
         (
-            f"hob resharpened to d_a = {sh['resharpened_hob']['new_outside_diameter_mm']:.2f} mm",
-            f"lead angle {sh['resharpened_hob']['lead_angle_deg']:.4f} deg, "
-            f"A = {sh['resharpened_hob']['recommended_swivel_angle_deg']:.4f} deg, "
-            f"D = {sh['resharpened_hob']['recommended_center_distance_mm']:.4f} mm",
-            "ratio unchanged",
+            f"hob resharpened to d_a = {rs['new_outside_diameter_mm']:.2f} mm",
+            f"lead angle {rs['lead_angle_deg']:.4f} deg, A = {rs['recommended_swivel_angle_deg']:.4f} deg, "
+            f"D = {rs['recommended_center_distance_mm']:.4f} mm",
+            src(rs, "ratio unchanged", "--resharpened-od"),
         ),
     ]

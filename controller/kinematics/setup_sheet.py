@@ -4,6 +4,7 @@ pair, as a JSON-ready dict (mm and degrees; a spur gear's infinite lead is ``Non
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 from .helicoid import Gear, Hob
@@ -24,6 +25,8 @@ EXAMPLE_SIGMA_ERROR_DEG = 1.0
 EXAMPLE_DELTA_D_MM = 0.01
 #: span error used for the infeed-correction example row, mm
 EXAMPLE_SPAN_ERROR_MM = 0.02
+#: radial stock ground off the hob for the resharpened-hob example row, mm
+EXAMPLE_RESHARPEN_MM = 0.5
 
 
 def _deg(x: float) -> float:
@@ -70,32 +73,57 @@ def _hob_section(hob: Hob) -> dict[str, Any]:
     }
 
 
+@dataclass(frozen=True)
+class ShopInputs:
+    """The shop's own values for the Sec. 5 rows; None: the row shows the example value
+    (:data:`EXAMPLE_DELTA_D_MM` ...) and says it is an example."""
+
+    center_distance_change_mm: float | None = None  #: dD of a backlash question
+    span_measured_mm: float | None = None  #: a measured span W_k, over the sheet's k teeth
+    shaft_angle_error_deg: float | None = None  #: a swivel set wrong by this much
+    resharpened_od_mm: float | None = None  #: the hob's outside diameter after sharpening
+
+
 def _shop_section(
-    gear: Gear, hob: Hob, shaft_angle_rad: float, d: float, k_span: int, resharpen_mm: float | None
+    gear: Gear, hob: Hob, shaft_angle_rad: float, d: float, k_span: int, given: ShopInputs
 ) -> dict[str, Any]:
-    """The Sec. 5 examples: backlash, infeed from a span error, a wrong shaft angle, a
-    resharpened hob."""
-    wrong = generated_thickness(gear, hob, shaft_angle_rad + math.radians(EXAMPLE_SIGMA_ERROR_DEG), d)
+    """The Sec. 5 answers for the shop's values (or the examples): backlash from a change of
+    centre distance, the infeed from a measured span, a wrong shaft angle, a resharpened
+    hob.  Each row says whether its input is the shop's (``example: false``)."""
+    dd = given.center_distance_change_mm
+    dd_mm = EXAMPLE_DELTA_D_MM if dd is None else dd
+    span = given.span_measured_mm
+    span_mm = gear.span_mm(k_span) + EXAMPLE_SPAN_ERROR_MM if span is None else span
+    sigma = given.shaft_angle_error_deg
+    sigma_deg = EXAMPLE_SIGMA_ERROR_DEG if sigma is None else sigma
+    od = given.resharpened_od_mm
+    od_mm = hob.outside_diameter_mm - 2 * EXAMPLE_RESHARPEN_MM if od is None else od
+    wrong = generated_thickness(gear, hob, shaft_angle_rad + math.radians(sigma_deg), d)
     right = generated_thickness(gear, hob, shaft_angle_rad, d)
-    backlash = backlash_gear_rad(gear, hob, EXAMPLE_DELTA_D_MM)
-    resharp_d = resharpen_mm if resharpen_mm is not None else 0.5
-    rs = resharpened_hob(gear, hob, hob.outside_diameter_mm - 2 * resharp_d)
+    backlash = backlash_gear_rad(gear, hob, dd_mm)
+    rs = resharpened_hob(gear, hob, od_mm)
     return {
         "backlash": {
-            "delta_center_distance_mm": EXAMPLE_DELTA_D_MM,
+            "example": dd is None,
+            "delta_center_distance_mm": dd_mm,
             "gear_rotation_rad": backlash,
             "normal_thickness_change_mm": thickness_change_mm(gear, backlash),
         },
         "infeed_from_span": {
-            "span_error_mm": EXAMPLE_SPAN_ERROR_MM,
-            "infeed_correction_mm": infeed_from_span_mm(gear, gear.span_mm(k_span) + EXAMPLE_SPAN_ERROR_MM),
+            "example": span is None,
+            "span_teeth": k_span,
+            "span_measured_mm": span_mm,
+            "span_error_mm": span_mm - gear.span_mm(k_span),
+            "infeed_correction_mm": infeed_from_span_mm(gear, span_mm),
         },
         "wrong_shaft_angle": {
-            "shaft_angle_error_deg": EXAMPLE_SIGMA_ERROR_DEG,
+            "example": sigma is None,
+            "shaft_angle_error_deg": sigma_deg,
             "normal_thickness_change_mm": wrong.normal_thickness_mm - right.normal_thickness_mm,
             "profile": "involute of the same base cylinder; ratio unchanged",
         },
         "resharpened_hob": {
+            "example": od is None,
             "new_outside_diameter_mm": rs.new_outside_diameter_mm,
             "new_pitch_diameter_mm": rs.new_pitch_diameter_mm,
             "lead_angle_deg": _deg(rs.lead_angle_rad),
@@ -116,7 +144,7 @@ def setup_sheet(
     *,
     method: Method = Method.CLIMB,
     feed: FeedDirection = FeedDirection.DOWN,
-    resharpen_mm: float | None = None,
+    shop: ShopInputs | None = None,
 ) -> dict[str, Any]:
     rel = hobbing_relation(gear, hob)
     pp = rel.pitch
@@ -164,5 +192,5 @@ def setup_sheet(
         "table_rotation": "positive" if table_sign > 0 else "negative",
         "gear": _gear_section(gear, k_span),
         "hob": _hob_section(hob),
-        "shop": _shop_section(gear, hob, rel.shaft_angle_rad, d, k_span, resharpen_mm),
+        "shop": _shop_section(gear, hob, rel.shaft_angle_rad, d, k_span, shop or ShopInputs()),
     }
