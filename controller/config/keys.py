@@ -49,7 +49,9 @@ GEAR_KEYS: dict[str, Key] = {
         unit="deg",
         doc="helix angle at the reference circle; 0 = spur",
     ),
-    "hand": Key("str", choices=HANDS, doc='"right" or "left" (ignored for spur gears)'),
+    "hand": Key(
+        "str", required=False, choices=HANDS, doc='"right" or "left"; needed for a helical gear, not for spur'
+    ),
     "normal_pressure_angle_deg": Key("float", rule=PRESSURE_ANGLE, unit="deg", doc="alpha_n"),
     "face_width_mm": Key("float", rule=LENGTH, unit="mm", doc="face width b"),
     "profile_shift": Key(
@@ -74,14 +76,25 @@ HOB_KEYS: dict[str, Key] = {
     "starts": Key("int", rule=Range(1, MAX_STARTS, note="(starts = 0 is no hob)"), doc="threads z0"),
     "normal_module_mm": Key("float", rule=MODULE, unit="mm"),
     "normal_pressure_angle_deg": Key("float", rule=PRESSURE_ANGLE, unit="deg"),
-    "pitch_diameter_mm": Key("float", rule=HOB_SIZE, unit="mm", doc="reference diameter d0"),
+    "pitch_diameter_mm": Key(
+        "float", required=False, rule=HOB_SIZE, unit="mm", doc="reference diameter d0 (or lead_angle_deg)"
+    ),
     "outside_diameter_mm": Key("float", rule=HOB_SIZE, unit="mm", doc="tip diameter d_a0"),
     "hand": Key("str", choices=HANDS),
     "length_mm": Key("float", rule=HOB_SIZE, unit="mm", doc="usable length along the hob axis"),
     "lead_angle_deg": Key(
-        "float", required=False, rule=Range(0, 45, lo_open=True), unit="deg", doc="checked if given"
+        "float",
+        required=False,
+        rule=Range(0, 45, lo_open=True),
+        unit="deg",
+        doc="lead angle at d0, as data sheets give it: d0 = starts x module / sin(angle) when "
+        "pitch_diameter_mm is not given, else checked against it",
     ),
 }
+#: a hob gives at least one of these (data sheets give the lead angle, drawings d0)
+HOB_SIZE_KEYS = ("pitch_diameter_mm", "lead_angle_deg")
+#: a helical gear (helix_angle_deg other than 0) needs these; a spur gear does not
+HELICAL_KEYS = ("hand",)
 
 MACHINE_KEYS: dict[str, Key] = {
     "extends": _extends(),

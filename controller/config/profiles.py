@@ -34,7 +34,9 @@ from .keys import (
     CUT_SPEED_KEYS,
     DIAGONAL_KEYS,
     GEAR_KEYS,
+    HELICAL_KEYS,
     HOB_KEYS,
+    HOB_SIZE_KEYS,
     JOB_KEYS,
     MACHINE_KEYS,
     MONITOR_KEYS,
@@ -70,11 +72,16 @@ def gear_from(disp: str, doc: dict[str, Any], lo: Loader) -> Gear | None:
     if v["helix_angle_deg"] < 0:
         c.add("gear.helix_angle_deg", "must be >= 0; give the hand with gear.hand")
         return None
+    missing = [k for k in HELICAL_KEYS if v[k] is None]
+    if v["helix_angle_deg"] != 0 and missing:
+        for k in missing:
+            c.add(f"gear.{k}", f"required for a helical gear (helix_angle_deg {v['helix_angle_deg']:g})")
+        return None
     gear = Gear(
         v["normal_module_mm"],
         v["teeth"],
         v["helix_angle_deg"],
-        Hand(v["hand"]),
+        Hand(v["hand"] or "right"),  # a spur gear has no hand: right by convention, never used
         v["normal_pressure_angle_deg"],
         v["face_width_mm"],
         v["profile_shift"],
@@ -95,9 +102,20 @@ def hob_from(disp: str, doc: dict[str, Any], lo: Loader) -> Hob | None:
     v = c.validate("hob", doc.get("hob", {}), HOB_KEYS)
     if len(c) > n or "hob" not in doc:
         return None
-    if v["outside_diameter_mm"] <= v["pitch_diameter_mm"]:
-        c.add("hob.outside_diameter_mm", "must be larger than hob.pitch_diameter_mm")
-    s = v["starts"] * v["normal_module_mm"] / v["pitch_diameter_mm"]
+    if all(v[k] is None for k in HOB_SIZE_KEYS):
+        c.add("hob.pitch_diameter_mm", "give hob.pitch_diameter_mm or hob.lead_angle_deg (a data sheet's)")
+        return None
+    d0 = v["pitch_diameter_mm"]
+    if d0 is None:  # from the lead angle of the data sheet: sin(gamma) = z0 m_n / d0
+        d0 = v["starts"] * v["normal_module_mm"] / math.sin(math.radians(v["lead_angle_deg"]))
+    if v["outside_diameter_mm"] <= d0:
+        what = (
+            "hob.pitch_diameter_mm"
+            if v["pitch_diameter_mm"] is not None
+            else f"d0 = {d0:.4f} mm (from hob.lead_angle_deg)"
+        )
+        c.add("hob.outside_diameter_mm", f"must be larger than {what}")
+    s = v["starts"] * v["normal_module_mm"] / d0
     if not 0 < s < 1:
         c.add("hob.pitch_diameter_mm", f"starts x module / pitch diameter = {s:.4g}: no real lead angle")
         return None
@@ -105,12 +123,12 @@ def hob_from(disp: str, doc: dict[str, Any], lo: Loader) -> Hob | None:
         v["starts"],
         v["normal_module_mm"],
         v["normal_pressure_angle_deg"],
-        v["pitch_diameter_mm"],
+        d0,
         v["outside_diameter_mm"],
         Hand(v["hand"]),
         v["length_mm"],
     )
-    if v["lead_angle_deg"] is not None:
+    if v["lead_angle_deg"] is not None and v["pitch_diameter_mm"] is not None:
         derived = math.degrees(hob.lead_angle_rad)
         if abs(derived - v["lead_angle_deg"]) > LEAD_ANGLE_TOL_DEG:
             c.add(

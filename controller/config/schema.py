@@ -44,7 +44,9 @@ from .keys import (
     CUT_SPEED_KEYS,
     DIAGONAL_KEYS,
     GEAR_KEYS,
+    HELICAL_KEYS,
     HOB_KEYS,
+    HOB_SIZE_KEYS,
     JOB_KEYS,
     MACHINE_KEYS,
     MONITOR_KEYS,
@@ -99,7 +101,8 @@ SERVER_SIDE: dict[str, tuple[str, ...]] = {
         "diameters defaulted from module, teeth, helix angle and profile shift",
     ),
     "hob": (
-        "hob.outside_diameter_mm must be larger than hob.pitch_diameter_mm",
+        "hob.outside_diameter_mm must be larger than the pitch diameter (given, or from "
+        "the lead angle: d0 = starts x module / sin(lead_angle_deg))",
         "starts x module / pitch diameter must be in (0, 1): a real lead angle",
         "hob.lead_angle_deg, if given, must agree with asin(starts x module / pitch "
         "diameter) within 1 arcmin",
@@ -212,7 +215,15 @@ def _document(tables: Mapping[str, dict[str, Any]], required: list[str]) -> dict
 
 
 def _gear_or_hob(table: str, keys: Mapping[str, Key], complete: bool) -> dict[str, Any]:
-    return _document({table: table_schema(keys, complete=complete)}, [table])
+    """A gear's or a hob's table, with the key groups of a complete one: a helical gear's
+    hand (helix angle other than 0), a hob's pitch diameter or lead angle."""
+    t = table_schema(keys, complete=complete)
+    if complete and table == "gear":
+        t["if"] = {"properties": {"helix_angle_deg": {"not": {"const": 0}}}, "required": ["helix_angle_deg"]}
+        t["then"] = {"required": list(HELICAL_KEYS)}
+    if complete and table == "hob":
+        t["anyOf"] = [{"required": [k]} for k in HOB_SIZE_KEYS]
+    return _document({table: t}, [table])
 
 
 def _machine(complete: bool) -> dict[str, Any]:
