@@ -356,11 +356,11 @@ class MachineController:
         r = self._need_job("home")
         from hobsync.controller.runtime.sequence import home
 
-        self._submit(
-            "home",
-            lambda _c: r.start_activity("home", home(r.ctx)),  # type: ignore[arg-type]
-            lambda: check_not_jogging(r, self.state, "home"),
-        )
+        def check() -> None:
+            check_not_jogging(r, self.state, "home")
+            refuse_if_queued(self._queue, self.state, "home", ("home", "start"))
+
+        self._submit("home", lambda _c: r.start_activity("home", home(r.ctx)), check)  # type: ignore[arg-type]
 
     def start(self, *, unattended: bool = False, record_path: Path | None = None) -> Path:
         """Cycle start (homes first when the axes are not referenced); returns the record
@@ -375,7 +375,11 @@ class MachineController:
             self._take_over(runner)
             runner.start_job(at=cycle)
 
-        self._submit("start", go, lambda: check_not_jogging(self.runner, self.state, "start"))
+        def check() -> None:
+            check_not_jogging(self.runner, self.state, "start")
+            refuse_if_queued(self._queue, self.state, "start", ("home", "start"))
+
+        self._submit("start", go, check)
         return path
 
     def hold(self) -> None:
@@ -490,3 +494,12 @@ def _settle(self: MachineController) -> None:
 
     self.run(until=settled)
     self._until = None
+
+
+def refuse_if_queued(queue: Any, state: State, command: str, names: tuple[str, ...]) -> None:
+    """A check under the controller's lock: ``command`` is refused while one of ``names``
+    waits in ``queue`` for its cycle (two cycle starts in one cycle would run the second
+    over the first: two records, one of them cut short)."""
+    waiting = [n for n, _ in queue if n in names]
+    if waiting:
+        raise CommandRefused(command, state, f"a {waiting[0]} is already on its way to the cycle")

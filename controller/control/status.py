@@ -72,7 +72,8 @@ def snapshot(ctl: Any, state: State, sync_window: SyncWindow) -> dict[str, Any]:
         "axes": axes,
         "overrides": {"feed": ctx.feed_override if ctx else 1.0, "hob": ctx.hob_override if ctx else 1.0},
         "alarms": [al.message for al in (runner.alarms[-ALARMS_SHOWN:] if runner else [])],
-        "prompt": ctx.prompt.to_json() if ctx and ctx.prompt else None,
+        # only while the machine waits for it (a stop leaves the run's last prompt behind)
+        "prompt": ctx.prompt.to_json() if ctx and ctx.prompt and state is State.AWAITING else None,
         "time_left_s": ctx.time_left_s if ctx else 0.0,
         "last_result": ctl.last_result,
         "t_s": ctl.machine_time_s,
