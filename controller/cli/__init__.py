@@ -12,6 +12,8 @@ command        what                                       module
 ``inspect``    virtual gear inspection of a record        :mod:`.inspect`
 ``serve``      the control API over HTTP                  :mod:`.serve`
 ``schema``     the JSON Schema of a profile kind          :mod:`.schema`
+``hal``        the LinuxCNC userspace HAL component       :mod:`.hal`
+``panel-map``  the Modbus register map of serve --modbus  :mod:`.panel`
 =============  =========================================  ================================
 
 Exit codes (:mod:`.common`): 0 success, 1 a run that ended in a fault, 2 bad input.  User
@@ -26,10 +28,10 @@ from collections.abc import Sequence
 
 from hobsync.controller.errors import KinematicsError, ProfileError, UsageError
 
-from . import busload, check, inspect, replay, run, schema, serve, setup
+from . import busload, check, hal, inspect, panel, replay, run, schema, serve, setup
 from .common import EXIT_BAD_INPUT, EXIT_INTERRUPTED
 
-COMMAND_MODULES = (setup, check, busload, run, serve, replay, inspect, schema)
+COMMAND_MODULES = (setup, check, busload, run, serve, replay, inspect, schema, panel, hal)
 
 
 def build_parser() -> argparse.ArgumentParser:

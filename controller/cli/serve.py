@@ -37,10 +37,14 @@ def register(sub: Any) -> None:
     )
     s.add_argument("--bus", metavar="SPEC", help="replace every bus spec (real drives / HIL bench)")
     s.add_argument("--realtime", action="store_true", help="the wall clock also on simulated drives")
+    from hobsync.controller import hosts
+
+    hosts.add_arguments(s)  # the protocol servers beside the HTTP API (Modbus TCP, OPC UA)
     s.set_defaults(handler=cmd_serve)
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    from hobsync.controller import hosts
     from hobsync.controller.service.server import serve
 
     try:
@@ -53,6 +57,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             profiles_dir=Path(args.profiles),
             bus=args.bus,
             realtime=args.realtime,
+            hosts=hosts.from_args(args),
             announce=lambda line: print(line, flush=True),
         )
     except DriveError as exc:

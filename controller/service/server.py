@@ -24,10 +24,14 @@ import ipaddress
 import signal
 import socket
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hobsync.controller.errors import Problem, ProfileError
+
+if TYPE_CHECKING:
+    from hobsync.controller.hosts import HostServer
 
 DEFAULT_LISTEN = "127.0.0.1:8470"
 MIN_TOKEN_CHARS = 16
@@ -97,10 +101,13 @@ def serve(
     profiles_dir: Path | None = None,
     bus: str | None = None,
     realtime: bool = False,
+    hosts: Sequence[HostServer] = (),
     announce: Callable[[str], None] = print,
 ) -> int:
     """Run the service until interrupted; returns the exit code.  ProfileError: bad input
-    (nothing was opened)."""
+    (nothing was opened).  ``hosts``: protocol servers (Modbus TCP, OPC UA) that serve the
+    same controller beside the HTTP API; their options are checked first, they start once
+    the machine is open and stop before it shuts down."""
     import uvicorn
 
     from hobsync.controller.config.profiles import load_machine, resolve_path
@@ -112,6 +119,9 @@ def serve(
 
     host, port = parse_listen(listen)
     token = read_token(token_file, host)
+    problems = [p for h in hosts for p in h.check()]
+    if problems:
+        raise ProfileError(problems)
     machine = load_machine(resolve_path(machine_ref, "machines"))
     if not record_dir.is_dir():
         raise ProfileError([Problem(str(record_dir), "--records", "the folder does not exist")])
@@ -133,7 +143,11 @@ def serve(
     ctl.open()  # DriveError: the machine did not start
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     ctl.start_thread()
+    started: list[HostServer] = []
     try:
+        for h in hosts:
+            h.start(ctl, announce)
+            started.append(h)
         app = make_app(ctl, token=token, jobs_dir=jobs_dir, profiles_dir=profiles_dir)
         config = uvicorn.Config(
             app,
@@ -154,7 +168,11 @@ def serve(
         with contextlib.suppress(KeyboardInterrupt):
             server.run(sockets=[sock])
     finally:
-        ctl.shutdown(TIMEOUT_SHUTDOWN_STOP_S)
+        try:
+            for h in reversed(started):
+                h.stop()
+        finally:
+            ctl.shutdown(TIMEOUT_SHUTDOWN_STOP_S)  # whatever a host did: the machine stops
     return 0
 
 
