@@ -17,6 +17,7 @@ def register(sub: Any) -> None:
     c.add_argument("--strict", action="store_true", help="a job's warnings (undercut, ...) exit 2 too")
     c.set_defaults(handler=cmd_check)
     p = sub.add_parser("profiles", help="list the built-in profiles")
+    p.add_argument("--verbose", action="store_true", help="with the path of each file")
     p.set_defaults(handler=cmd_profiles)
 
 
@@ -45,16 +46,19 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_profiles(args: argparse.Namespace) -> int:
+    """The built-in profiles by kind and name (the name is what a job or a command takes);
+    ``--verbose`` adds each file's path (inside the installed package)."""
     from rich.table import Table
 
     from hobsync.controller.config.loader import builtin_dir, builtin_profiles
 
     t = Table(title="Built-in profiles")
     t.add_column("kind")
-    t.add_column("name")
-    t.add_column("file")
+    t.add_column("name", no_wrap=True)
+    if args.verbose:
+        t.add_column("file", overflow="fold")
     for kind, names in builtin_profiles().items():
         for n in names:
-            t.add_row(kind, n, str(builtin_dir(kind) / f"{n}.toml"))
+            t.add_row(kind, n, *([str(builtin_dir(kind) / f"{n}.toml")] if args.verbose else []))
     console().print(t)
     return EXIT_OK

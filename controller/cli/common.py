@@ -33,3 +33,12 @@ def check_output_path(option: str, path: str | None) -> None:
     folder = Path(path).parent
     if not folder.is_dir():
         raise UsageError(f"{option} {path}: the folder {str(folder)!r} does not exist")
+
+
+def job_title(job: Any) -> str:
+    """A job as a title: its file's name (a built-in's name, not its path inside the
+    installed package) and its own name.  Paths: ``hobsync profiles --verbose``."""
+    from pathlib import Path
+
+    stem = Path(job.file).stem
+    return f"{stem}: {job.name}" if job.name else stem

@@ -22,7 +22,7 @@ from typing import Any
 
 from hobsync.controller.errors import DriveError, HobsyncError, ProfileError, UsageError
 
-from .common import EXIT_FAULT, EXIT_OK, check_output_path, console
+from .common import EXIT_FAULT, EXIT_OK, check_output_path, console, job_title
 from .replay import load_record, show_record
 
 
@@ -138,7 +138,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             _print_parts(con, ctl)
     if record is not None and Path(record).is_file():
         arrays, meta, events = load_record(record)
-        show_record(con, arrays, meta, events, title=f"{job.file}: {job.name}", plot_path=args.plot)
+        show_record(con, arrays, meta, events, title=job_title(job), plot_path=args.plot)
         con.print(f"record: {record}")
         if completed and not args.dry_run and not args.no_inspect:
             _print_inspection(con, record)

@@ -10,7 +10,7 @@ from typing import Any
 
 from hobsync.controller.errors import UsageError
 
-from .common import EXIT_BAD_INPUT, EXIT_OK, console
+from .common import EXIT_BAD_INPUT, EXIT_OK, console, job_title
 
 
 def register(sub: Any) -> None:
@@ -38,7 +38,7 @@ def cmd_setup(args: argparse.Namespace) -> int:
     if args.job:
         job = load_job(resolve_path(args.job, "jobs"))
         gear, hob, method, feed = job.gear, job.hob, job.method, job.feed_direction
-        title = f"{job.file}: {job.name}"
+        title = job_title(job)
     else:
         if not (args.gear and args.hob):
             raise UsageError("give JOB.toml, or both --gear and --hob")
