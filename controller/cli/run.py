@@ -41,10 +41,17 @@ def register(sub: Any) -> None:
         "--span-measured",
         type=float,
         metavar="MM",
-        help="measure-and-correct: the span W_k measured over the setup sheet's k teeth; the last "
-        "cut's infeed is corrected by the setup sheet's span calculation",
+        help="measure-and-correct: the span W_k measured over the setup sheet's k teeth (the "
+        "drawing's k and aim when the gear has span_target_mm); the last cut's infeed is corrected "
+        "by the setup sheet's span calculation",
     )
     r.add_argument("--no-inspect", action="store_true", help="skip the inspection of the cut gear at the end")
+    r.add_argument(
+        "--state-dir",
+        metavar="DIR",
+        help="keep the hob's state (shift, parts and metres since sharpening) here "
+        "(default $HOBSYNC_STATE_DIR, then the XDG state home; docs/shop.md)",
+    )
     r.add_argument(
         "--yes",
         "--unattended",
@@ -91,6 +98,7 @@ def _progress_bar(con: Any) -> tuple[Any, Any]:
 def cmd_run(args: argparse.Namespace) -> int:
     from hobsync.controller.config.profiles import load_job, resolve_path
     from hobsync.controller.control.controller import MachineController
+    from hobsync.controller.control.state import CommandRefused
     from hobsync.controller.runtime.engine import SimClock, WallClock
     from hobsync.controller.runtime.faults import parse_faults
     from hobsync.controller.runtime.machine import MachineRuntime
@@ -113,6 +121,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         measured_span_mm=args.span_measured,
         faults=faults,
         unattended=False,
+        state_dir=Path(args.state_dir) if args.state_dir else None,
     )
     ctl = MachineController(job.machine, clock, runtime=rt)
     problems = ctl.check(job, opts)  # the job cannot run here -> exit 2, before any bus traffic
@@ -131,6 +140,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         try:
             with bar:
                 completed = operate(ctl, job, opts, record_path, unattended, bar, con)
+        except CommandRefused as exc:  # the open machine faulted before the job could start
+            causes = [e["message"] for e in ctl.events_since(0) if e.get("kind") in ("fault", "alarm")]
+            failure = HobsyncError(f"{exc}" + (f"; the machine reported: {causes[-1]}" if causes else ""))
+            completed = False
         finally:
             ctl.close()
         record = ctl.runner.records.paths[-1] if ctl.runner and ctl.runner.records.paths else None
