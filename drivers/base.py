@@ -92,6 +92,9 @@ class Actuals:
     age_cycles: int = 0  #: cycles since this data was last refreshed (0 = fresh this cycle)
     following_error_counts: int | None = None
     status_bits: int = 0  #: raw statusword (CiA 402) or status register
+    #: the drive's digital inputs (CiA 402 0x60FD, UNSIGNED32) when its profile maps them in
+    #: a TPDO, latched at the same SYNC as the position; None when not mapped
+    digital_inputs: int | None = None
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from hobsync.drivers.cia402 import objects as o
 from hobsync.drivers.cia402 import sm
 
 from .drive_model import DriveModel
+from .probe_gear import PrecutGear
 
 SState = sm.State
 
@@ -57,6 +58,8 @@ class Cia402Device:
     _no_rpdo_syncs: int
     _stop_decel: int  #: 0x6085 latched, counts/s^2
     _app_reset_pending: bool
+    #: a pre-cut gear in front of a probe on a digital input (0x60FD); None: inputs all 0
+    precut_gear: PrecutGear | None
 
     if TYPE_CHECKING:  # provided by SimNode
 
@@ -85,7 +88,14 @@ class Cia402Device:
             return self.error_register()
         if index == o.QUICK_STOP_DECELERATION:
             return self._stop_decel
+        if index == o.DIGITAL_INPUTS:
+            return self.digital_inputs()
         return None
+
+    def digital_inputs(self) -> int:
+        """0x60FD: the probe of :attr:`precut_gear` from the rotor's power-on-frame position."""
+        gear, m = self.precut_gear, self.model
+        return 0 if gear is None else gear.inputs(m.position_exact_counts - m.frame_shift_counts)
 
     def error_code(self) -> int:
         return self.model.fault_code or self._fault_latched

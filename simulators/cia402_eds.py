@@ -25,7 +25,9 @@ TPDO2     velocity actual 0x606C i32, error code 0x603F u16            6
 All four are synchronous (transmission type 1: RPDOs applied and TPDOs sent on every
 SYNC).  PDO 3 and 4 exist but are disabled (COB-ID bit 31).  The quick-stop deceleration
 0x6085 (counts/s^2, PDO-mappable: the lean profile sends it in RPDO2) defaults to the drive
-model's ramp (:data:`QUICK_STOP_DECELERATION_DEFAULT`).
+model's ramp (:data:`QUICK_STOP_DECELERATION_DEFAULT`).  The digital inputs 0x60FD
+(UNSIGNED32, PDO-mappable; bit 16 the tooth-gap probe of a simulated pre-cut gear,
+:mod:`hobsync.simulators.probe_gear`) are mapped by ``hobsync-cia402-probe.toml`` in TPDO3.
 """
 
 from __future__ import annotations
@@ -256,6 +258,7 @@ def _drive_objects() -> list[Obj]:
             "Position demand value",
             Var("Position demand value", INT32, "ro", "0", pdo=True),
         ),
+        Obj(o.DIGITAL_INPUTS, "Digital inputs", Var("Digital inputs", UINT32, "ro", "0", pdo=True)),
         Obj(o.TARGET_VELOCITY, "Target velocity", Var("Target velocity", INT32, "rw", "0", pdo=True)),
         Obj(
             o.SUPPORTED_DRIVE_MODES,

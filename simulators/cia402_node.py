@@ -78,6 +78,7 @@ class SimNode(Cia402Device, NmtReactions, FaultInjection):
         self.local = canopen.LocalNode(node_id, import_od(eds, node_id))
         self.od = self.local.object_dictionary
         self.model = DriveModel(params)
+        self.precut_gear = None  #: a test or bench sets a PrecutGear (0x60FD probe input)
         self.state = SState.NOT_READY_TO_SWITCH_ON
         self.transitions: list[int] = []  #: CiA 402 transition numbers taken, in order
         self.emcy_sent: list[int] = []  #: EMCY codes sent, in order

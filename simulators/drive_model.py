@@ -348,6 +348,12 @@ class DriveModel(DriveDynamics):
         return self._pos
 
     @property
+    def frame_shift_counts(self) -> int:
+        """Present encoder frame minus the power-on frame, counts (homing, position presets):
+        ``position_exact_counts - frame_shift_counts`` is the rotor's power-on-frame position."""
+        return self._frame_shift
+
+    @property
     def angle_rad(self) -> float:
         """True motor angle [rad] in the current encoder frame (0 rad = 0 counts)."""
         return self._pos / self._k_counts_per_rad

@@ -28,10 +28,10 @@ from collections.abc import Sequence
 
 from hobsync.controller.errors import KinematicsError, ProfileError, UsageError
 
-from . import busload, check, hal, inspect, panel, replay, run, schema, serve, setup
+from . import busload, check, hal, hob, inspect, panel, replay, run, schema, serve, setup
 from .common import EXIT_BAD_INPUT, EXIT_INTERRUPTED
 
-COMMAND_MODULES = (setup, check, busload, run, serve, replay, inspect, schema, panel, hal)
+COMMAND_MODULES = (setup, check, busload, run, serve, replay, inspect, schema, panel, hal, hob)
 
 
 def build_parser() -> argparse.ArgumentParser:

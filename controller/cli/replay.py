@@ -58,7 +58,7 @@ def show_record(
 
     con.print(summary_text(arrays, meta, events, title=title))
     if plot_path and arrays["t_s"].size >= 2:
-        plot(arrays, plot_path, title=title)
+        plot(arrays, plot_path, title=title, meta=meta)
         con.print(f"plot: {plot_path}")
 
 

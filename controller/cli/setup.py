@@ -57,6 +57,7 @@ def cmd_setup(args: argparse.Namespace) -> int:
         plan = JobPlan.of(job)
         sheet.update(plan.cutting_data())
         warnings = plan.warnings()
+        sheet["drawing_target"] = _target_rows(job, plan, args.span_measured)
     sheet["warnings"] = [w.to_json() for w in warnings]
     if args.json:
         print(json.dumps(sheet, indent=2))
@@ -64,6 +65,8 @@ def cmd_setup(args: argparse.Namespace) -> int:
         _print_sheet(title, sheet)
         if "cuts" in sheet:
             _print_cutting(sheet)
+        if sheet.get("drawing_target"):
+            _print_target(sheet["drawing_target"])
         print_warnings(warnings)
     return EXIT_BAD_INPUT if args.strict and warnings else EXIT_OK
 
@@ -98,6 +101,57 @@ def _shop_inputs(args: argparse.Namespace, hob: Any) -> Any:
     return ShopInputs(
         args.center_distance_change, args.span_measured, args.shaft_angle_error, args.resharpened_od
     )
+
+
+def _target_rows(job: Any, plan: Any, span_measured: float | None) -> dict[str, Any] | None:
+    """The drawing's target and the last cut's depth from it (docs/shop.md "Drawing targets");
+    with ``--span-measured`` and a span target, the correction against the target."""
+    from hobsync.controller.config.plan import drawing_target
+
+    target = drawing_target(job)
+    if target is None:
+        return None
+    last = len(job.cuts) - 1
+    out = {
+        **target.to_json(job.gear),
+        "job_depth_mm": job.cuts[last].depth_mm,
+        "last_cut_depth_mm": plan.depth_mm(last),
+        "last_cut_x_mm": plan.x_depth(last),
+    }
+    if span_measured is not None and target.kind == "span":
+        out["span_measured_mm"] = span_measured
+        out["span_measured_dx_mm"] = target.infeed_mm(job.gear, span_measured)
+    return out
+
+
+def _print_target(t: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    balls = t["ball_diameter_mm"]
+    name = f"span W_{t['span_teeth']}" if t["kind"] == "span" else f"M_dK over balls of {balls} mm"
+    tab = Table(title=f"Drawing target: {name}")
+    tab.add_column("quantity")
+    tab.add_column("value", justify="right")
+    tab.add_column("how")
+    rows = [
+        ("drawing, mm", f"{t['nominal_mm']:.4f} {t['upper_mm']:+.4f}/{t['lower_mm']:+.4f}", "upper/lower"),
+        ("aimed at, mm", f"{t['aim_mm']:.4f}", "middle of the tolerance"),
+        ("zero-backlash, mm", f"{t['zero_backlash_mm']:.4f}", "design thickness"),
+        ("last cut's X change, mm", f"{t['dx_mm']:+.4f}", "- = deeper"),
+        ("last cut's depth, mm", f"{t['last_cut_depth_mm']:.4f}", f"job {t['job_depth_mm']:g} + target"),
+        ("last cut's X at depth, mm", f"{t['last_cut_x_mm']:.4f}", ""),
+    ]
+    if "span_measured_dx_mm" in t:
+        rows.append(
+            (
+                f"measured {t['span_measured_mm']:.4f} mm: X change",
+                f"{t['span_measured_dx_mm']:+.4f}",
+                "vs the aim (as run --span-measured)",
+            )
+        )
+    for r in rows:
+        tab.add_row(*r)
+    console().print(tab)
 
 
 def print_warnings(warnings: list[Any]) -> None:

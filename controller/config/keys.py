@@ -32,6 +32,7 @@ POSITION = Range(-1e6, 1e6)  #: deg or mm (soft limits)
 SHIFT = Range(-5000, 5000)  #: mm (a hob shift)
 WINDOW = Range(0, 10_000, lo_open=True)  #: µm (sync windows)
 PRESSURE_ANGLE = Range(0, 45, lo_open=True, hi_open=True)  #: deg
+DEVIATION = Range(-10, 10)  #: mm (a drawing's upper or lower deviation)
 
 
 def _extends() -> Key:
@@ -68,6 +69,22 @@ GEAR_KEYS: dict[str, Key] = {
     "root_diameter_mm": Key(
         "float", required=False, rule=DIAMETER, unit="mm", doc="default d - 2 m_n (1.25 - x)"
     ),
+    # the drawing's target (docs/shop.md "Drawing targets"): a span W_k or a dimension over
+    # two balls M_dK, each with an optional upper and lower deviation (both or neither)
+    "span_target_mm": Key(
+        "float", required=False, rule=DIAMETER, unit="mm", doc="drawing's span W_k (or over_balls_target_mm)"
+    ),
+    "span_teeth": Key(
+        "int", required=False, rule=Range(2, MAX_TEETH), doc="k of the drawing's span, default the sheet's k"
+    ),
+    "span_upper_mm": Key("float", required=False, rule=DEVIATION, unit="mm", doc="upper deviation of W_k"),
+    "span_lower_mm": Key("float", required=False, rule=DEVIATION, unit="mm", doc="lower deviation of W_k"),
+    "over_balls_target_mm": Key(
+        "float", required=False, rule=DIAMETER, unit="mm", doc="drawing's M_dK (with ball_diameter_mm)"
+    ),
+    "ball_diameter_mm": Key("float", required=False, rule=Range(0, 500, lo_open=True), unit="mm", doc="D_M"),
+    "over_balls_upper_mm": Key("float", required=False, rule=DEVIATION, unit="mm", doc="upper dev. of M_dK"),
+    "over_balls_lower_mm": Key("float", required=False, rule=DEVIATION, unit="mm", doc="lower dev. of M_dK"),
 }
 
 HOB_KEYS: dict[str, Key] = {
@@ -89,6 +106,19 @@ HOB_KEYS: dict[str, Key] = {
         unit="deg",
         doc="lead angle at d0, as data sheets give it: d0 = starts x module / sin(angle) when "
         "pitch_diameter_mm is not given, else checked against it",
+    ),
+    "life_parts": Key(
+        "int",
+        required=False,
+        rule=Range(1, 10_000_000),
+        doc="hob life: parts between sharpenings (hob management, docs/shop.md)",
+    ),
+    "life_m": Key(
+        "float",
+        required=False,
+        rule=Range(0, 1e9, lo_open=True),
+        unit="m",
+        doc="hob life: cutting path between sharpenings, pi d_a0 x hob revolutions in the passes",
     ),
 }
 #: a hob gives at least one of these (data sheets give the lead angle, drawings d0)
@@ -182,6 +212,41 @@ MONITOR_KEYS: dict[str, Key] = {
     ),
 }
 
+#: the tooth-gap probe of a machine that re-cuts pre-cut gears: an inductive switch on a
+#: manufacturer digital input of one axis's drive (CiA 402 0x60FD bits 16..31; bit set =
+#: tooth); the table absent: no probe (docs/shop.md, "Tooth-gap probe")
+PROBE_KEYS: dict[str, Key] = {
+    "axis": Key(
+        "str",
+        required=False,
+        default="C",
+        choices=("B", "C", "X", "Y", "Z", "A"),
+        doc="the axis whose drive has the probe input (its drive profile maps digital_inputs)",
+    ),
+    "input_bit": Key(
+        "int", required=False, default=16, rule=Range(16, 31), doc="0x60FD bit of the probe (manufacturer)"
+    ),
+    "offset_deg": Key(
+        "float",
+        required=False,
+        default=0.0,
+        rule=Range(-360, 360),
+        unit="deg",
+        doc="table angle from the probe to the hob's cutting point (phase = C_gap + offset)",
+    ),
+    "speed_deg_per_s": Key(
+        "float",
+        required=False,
+        default=12.0,
+        rule=Range(0, 360, lo_open=True),
+        unit="deg/s",
+        doc="table speed of the measuring move (edge error <= speed x cycle / 2)",
+    ),
+    "gaps": Key(
+        "int", required=False, default=2, rule=Range(1, 1000), doc="whole gaps measured and averaged"
+    ),
+}
+
 #: the operator's overrides (a share of the programmed value); the hob speed stays within the
 #: hob's and the B axis's limits whatever the override
 OVERRIDE_KEYS: dict[str, Key] = {
@@ -261,6 +326,32 @@ DIAGONAL_KEYS: dict[str, Key] = {
     )
 }
 
+SHIFT_STRATEGIES = ("per_part", "every_n_parts", "continuous", "diagonal")
+SHIFT_KEYS: dict[str, Key] = {
+    "strategy": Key(
+        "str",
+        choices=SHIFT_STRATEGIES,
+        doc="how Y walks along the hob; the start comes from the hob state (docs/shop.md)",
+    ),
+    "step_mm": Key(
+        "float",
+        required=False,
+        rule=Range(-1000, 1000),
+        unit="mm",
+        doc="Y per part (per_part, continuous: during the passes) or per every_parts parts",
+    ),
+    "every_parts": Key(
+        "int", required=False, rule=Range(1, MAX_PARTS), doc="every_n_parts: parts at one Y position"
+    ),
+    "at_end": Key(
+        "str",
+        required=False,
+        default="wrap",
+        choices=("wrap", "stop"),
+        doc="at the end of the usable length: wrap to its start, or stop with a prompt",
+    ),
+}
+
 #: every declared table: (profile kind folder, table heading, keys), in README order
 TABLES: tuple[tuple[str, str, dict[str, Key]], ...] = (
     ("gears", "[gear]", GEAR_KEYS),
@@ -270,9 +361,11 @@ TABLES: tuple[tuple[str, str, dict[str, Key]], ...] = (
     ("machines", "[axes.L]", AXIS_KEYS),
     ("machines", "[monitor]", MONITOR_KEYS),
     ("machines", "[overrides]", OVERRIDE_KEYS),
+    ("machines", "[probe]", PROBE_KEYS),
     ("jobs", "[job]", JOB_KEYS),
     ("jobs", "[[cuts]]", CUT_KEYS),
     ("jobs", "[crowning]", CROWNING_KEYS),
     ("jobs", "[taper]", TAPER_KEYS),
     ("jobs", "[diagonal]", DIAGONAL_KEYS),
+    ("jobs", "[shift]", SHIFT_KEYS),
 )

@@ -92,6 +92,9 @@ class Machine:
     monitor: dict[str, Any]
     #: feed_min, feed_max, hob_min, hob_max (shares of the programmed values)
     overrides: dict[str, float] = field(default_factory=dict)
+    #: the ``[probe]`` table (axis, input_bit, offset_deg, speed_deg_per_s, gaps): a tooth-gap
+    #: probe on a drive's digital input; None: the machine has none
+    probe: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)

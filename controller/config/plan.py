@@ -23,7 +23,11 @@ Geometry (machine frame of docs/sign-conventions.md, X = centre distance):
 A dry run keeps X further out by :attr:`JobPlan.dry_offset`: the deepest point of every
 pass is then the clearance position.  Everything moves, nothing is cut.
 The measure-and-correct infeed (``infeed_correction_mm``, + = X further out) applies to the
-last cut only.
+last cut only, and so does a drawing's target (:class:`DrawingTarget`, the gear's
+``span_target_mm`` or ``over_balls_target_mm``): the last cut's X moves by
+:meth:`DrawingTarget.offset_mm`, the infeed that turns the zero-backlash nominal W_k (M_dK)
+into the target.  Assumption: the job's last ``depth_mm`` cuts the zero-backlash nominal
+(X at depth = the design centre distance, as the setup sheet's rows assume).
 """
 
 from __future__ import annotations
@@ -32,14 +36,116 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from hobsync.controller.kinematics.checks import ShopWarning, pair_warnings, shift_range
+from hobsync.controller.kinematics.checks import ShopWarning, pair_warnings, shift_range, working_zone_mm
+from hobsync.controller.kinematics.helicoid import Gear
 from hobsync.controller.kinematics.hobbing import HobbingRelation, hob_rotation_sign, hobbing_relation
+from hobsync.controller.kinematics.shop import (
+    infeed_from_over_balls_mm,
+    infeed_from_span_mm,
+)
+from hobsync.controller.kinematics.shop import over_balls_mm as over_balls_of
 
 from .model import Job
 
 SAFETY_MM = 1.0  #: extra approach along Z beyond the hob's contact half-length
 HOB_SPEED_SHARE = 0.95  #: the hob may turn the table at most at this share of its max_speed
 HOB_ACCEL_SHARE = 0.5  #: ... and accelerate it at most at this share of its max_accel
+
+#: the largest |dX| a drawing's target or a measured part may ask of the last cut, in normal
+#: modules (a wrong k or a misread drawing is refused, not cut)
+MAX_TARGET_DX_MODULES = 0.25
+
+
+@dataclass(frozen=True)
+class DrawingTarget:
+    """The drawing's tooth-thickness dimension: a span W_k over ``span_teeth`` teeth or a
+    dimension M_dK over two balls of ``ball_diameter_mm``, with its deviations.  The value
+    aimed at is the middle of the tolerance, nominal + (upper + lower) / 2 (an assumption:
+    the shop aims at the middle)."""
+
+    kind: str  #: "span" or "over_balls"
+    nominal_mm: float
+    upper_mm: float = 0.0
+    lower_mm: float = 0.0
+    span_teeth: int = 0  #: k (span)
+    ball_diameter_mm: float = 0.0  #: D_M (over balls)
+
+    @property
+    def key(self) -> str:
+        return "gear.span_target_mm" if self.kind == "span" else "gear.over_balls_target_mm"
+
+    @property
+    def aim_mm(self) -> float:
+        return self.nominal_mm + (self.upper_mm + self.lower_mm) / 2.0
+
+    def zero_backlash_mm(self, gear: Gear) -> float:
+        """The same dimension of the zero-backlash design thickness, mm."""
+        if self.kind == "span":
+            return gear.span_mm(self.span_teeth)
+        return over_balls_of(gear, self.ball_diameter_mm)
+
+    def infeed_mm(self, gear: Gear, measured_mm: float) -> float:
+        """dX (mm, + = out) that turns a part measured at ``measured_mm`` into :attr:`aim_mm`."""
+        if self.kind == "span":
+            return infeed_from_span_mm(gear, measured_mm, self.aim_mm)
+        return infeed_from_over_balls_mm(gear, self.ball_diameter_mm, measured_mm, self.aim_mm)
+
+    def offset_mm(self, gear: Gear) -> float:
+        """dX of the last cut from the zero-backlash depth to the target (- = deeper)."""
+        return self.infeed_mm(gear, self.zero_backlash_mm(gear))
+
+    def to_json(self, gear: Gear) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "nominal_mm": self.nominal_mm,
+            "upper_mm": self.upper_mm,
+            "lower_mm": self.lower_mm,
+            "aim_mm": self.aim_mm,
+            "span_teeth": self.span_teeth or None,
+            "ball_diameter_mm": self.ball_diameter_mm or None,
+            "zero_backlash_mm": self.zero_backlash_mm(gear),
+            "dx_mm": self.offset_mm(gear),
+        }
+
+
+def drawing_target(job: Job) -> DrawingTarget | None:
+    """The drawing's target of a job's gear (``job.extra["drawing_target"]``), if any."""
+    t = job.extra.get("drawing_target")
+    return t if isinstance(t, DrawingTarget) else None
+
+
+def measured_correction_mm(
+    job: Job, *, span_mm: float | None = None, over_balls_mm: float | None = None
+) -> float:
+    """dX (mm, + = out) of the next last cut from one measured part: against the drawing's
+    target when the gear has one, else against the zero-backlash nominal (span over the
+    sheet's k).  A measured M_dK needs an over-balls target (it names the ball)."""
+    t = drawing_target(job)
+    gear = job.gear
+    if (span_mm is None) == (over_balls_mm is None):
+        raise ValueError("give one measured value: span_mm or over_balls_mm")
+    if span_mm is not None:
+        if t is not None and t.kind == "span":
+            return t.infeed_mm(gear, span_mm)
+        return infeed_from_span_mm(gear, span_mm)
+    if t is None or t.kind != "over_balls":
+        raise ValueError("a measured M_dK needs the gear's over_balls_target_mm and ball_diameter_mm")
+    assert over_balls_mm is not None
+    return t.infeed_mm(gear, over_balls_mm)
+
+
+@dataclass(frozen=True)
+class ShiftStrategy:
+    """A job's declared hob shift strategy (its ``[shift]`` table; docs/shop.md, "Hob
+    management").  ``step_mm``: Y per part (``per_part``; ``continuous``: spread over the
+    part's axial passes, Y following Z) or per ``every_parts`` parts (``every_n_parts``);
+    ``diagonal``: Y walks by the job's ``[diagonal] shift_per_feed``.  ``at_end``: at the
+    end of the usable length, ``wrap`` to its start or ``stop`` with a prompt."""
+
+    strategy: str
+    step_mm: float = 0.0
+    every_parts: int = 1
+    at_end: str = "wrap"
 
 
 @dataclass(frozen=True)
@@ -50,10 +156,19 @@ class JobPlan:
     rel: HobbingRelation
     dry_run: bool = False
     infeed_correction_mm: float = 0.0  #: dX of the last cut, mm (+ = out)
+    #: the first part's Y from the hob state (None: ``job.hob_shift_mm``), mm
+    y_start_mm: float | None = None
 
     @classmethod
-    def of(cls, job: Job, *, dry_run: bool = False, infeed_correction_mm: float = 0.0) -> JobPlan:
-        return cls(job, hobbing_relation(job.gear, job.hob), dry_run, infeed_correction_mm)
+    def of(
+        cls,
+        job: Job,
+        *,
+        dry_run: bool = False,
+        infeed_correction_mm: float = 0.0,
+        y_start_mm: float | None = None,
+    ) -> JobPlan:
+        return cls(job, hobbing_relation(job.gear, job.hob), dry_run, infeed_correction_mm, y_start_mm)
 
     # -- geometry -------------------------------------------------------------------------
     @property
@@ -110,11 +225,22 @@ class JobPlan:
         """Duration of a cut's axial pass at its feed, s."""
         return self.pass_length_mm / self.feed_mm_per_s(cut_index)
 
-    def _x_depth_wet(self, cut_index: int) -> float:
+    @property
+    def target_offset_mm(self) -> float:
+        """dX of the last cut from the drawing's target, mm (0 without one; - = deeper)."""
+        t = drawing_target(self.job)
+        return 0.0 if t is None else t.offset_mm(self.job.gear)
+
+    def depth_mm(self, cut_index: int) -> float:
+        """The depth a cut cuts, mm: the last cut's from the drawing's target and the
+        measure-and-correct infeed (the depth the events show)."""
         depth = self.job.cuts[cut_index].depth_mm
         if cut_index == len(self.job.cuts) - 1:
-            depth -= self.infeed_correction_mm
-        return self.x_touch - depth
+            depth -= self.infeed_correction_mm + self.target_offset_mm
+        return depth
+
+    def _x_depth_wet(self, cut_index: int) -> float:
+        return self.x_touch - self.depth_mm(cut_index)
 
     def x_depth(self, cut_index: int) -> float:
         """X at the full depth of a cut (before crowning and taper), mm."""
@@ -150,19 +276,94 @@ class JobPlan:
         lo, hi = self.x_excursion_mm()
         return xd + lo, xd + hi
 
-    def y_walk(self) -> list[float]:
+    # -- the hob shift ---------------------------------------------------------------------
+    @property
+    def shift(self) -> ShiftStrategy | None:
+        """The job's declared shift strategy (``[shift]``), if any."""
+        s = self.job.extra.get("shift")
+        return s if isinstance(s, ShiftStrategy) else None
+
+    def shift_window_mm(self) -> tuple[float, float]:
+        """The Y range of the usable hob length, mm: ``Y = 0`` puts the hob's middle on the
+        gear (as the rule of half the hob's length assumes); usable length = hob length less
+        the working zone at the deepest cut (``kinematics.checks``), centred, so
+        ``|Y| <= usable / 2`` keeps the whole working zone on the hob."""
+        usable = self.job.hob.length_mm - working_zone_mm(self.job.hob, self.max_depth_mm)
+        return -usable / 2, usable / 2
+
+    def shift_per_feed(self, cut_index: int) -> float:
+        """mm of Y per mm of Z during a cut's pass: the diagonal's, or the continuous
+        strategy's ``step_mm`` spread evenly over the part's passes (each pass walks
+        ``step / cuts`` whatever its feed direction)."""
+        s = self.shift
+        if s is not None and s.strategy == "continuous":
+            z0, z1 = self.z_ends(cut_index)
+            return s.step_mm / len(self.job.cuts) / (z1 - z0)
+        return self.job.diagonal_shift_per_feed
+
+    def part_walk_mm(self) -> float:
+        """How far Y walks during one part's passes, mm (continuous or diagonal)."""
+        return sum(self.shift_per_feed(i) * (z1 - z0) for i, (z0, z1) in self._passes())
+
+    def _passes(self) -> list[tuple[int, tuple[float, float]]]:
+        return [(i, self.z_ends(i)) for i in range(len(self.job.cuts))]
+
+    def _shift_sense(self) -> float:
+        s = self.shift
+        walk = s.step_mm if s is not None and s.strategy != "diagonal" else self.part_walk_mm()
+        return -1.0 if walk < 0 else 1.0
+
+    def bounded_y(self, y: float) -> tuple[float, bool]:
+        """A part's start Y kept inside the usable length: ``(y, False)`` when the part's
+        whole walk ``[y, y + part walk]`` fits the window, else ``(start of the window,
+        True)`` (the low end when Y walks up, the high end when it walks down)."""
+        lo, hi = self.shift_window_mm()
+        end = y + self.part_walk_mm()
+        if min(y, end) >= lo - 1e-9 and max(y, end) <= hi + 1e-9:
+            return y, False
+        return (lo if self._shift_sense() > 0 else hi), True
+
+    def next_part_y(self, y_end: float, on_position: int) -> tuple[float, int, bool]:
+        """The strategy's step after a part that ended at ``y_end`` with ``on_position``
+        parts (this one included) cut at its start Y: ``(next start Y, parts on that
+        position, wrapped)``.  ``per_part`` steps every part, ``every_n_parts`` when
+        ``every_parts`` parts were cut at one position; ``continuous`` and ``diagonal`` go on
+        from where the passes ended.  Then :meth:`bounded_y`."""
+        s = self.shift
+        assert s is not None
+        y = y_end
+        if s.strategy == "per_part" or (s.strategy == "every_n_parts" and on_position >= s.every_parts):
+            y, on_position = y_end + s.step_mm, 0
+        elif s.strategy in ("continuous", "diagonal"):
+            on_position = 0
+        y, wrapped = self.bounded_y(y)
+        return y, (0 if wrapped else on_position), wrapped
+
+    def y_walk(self, on_position: int = 0) -> list[float]:
         """Every Y the job sets, in order: the first part's shift, then per part the shift
-        between parts and each diagonal pass's end, mm."""
+        between parts and each diagonal (or continuous) pass's end, mm.  With a ``[shift]``
+        strategy the first part starts at :attr:`y_start_mm` (the hob state's next
+        position) and every step stays in the usable length (:meth:`next_part_y`)."""
         j = self.job
-        y = j.hob_shift_mm
+        if self.shift is None:
+            y = j.hob_shift_mm
+            out = [y]
+            for part in range(j.parts):
+                if part > 0:
+                    y += j.shift_between_parts_mm
+                    out.append(y)
+                for _i, (z0, z1) in self._passes():
+                    y += j.diagonal_shift_per_feed * (z1 - z0)
+                    out.append(y)
+            return out
+        y, _ = self.bounded_y(j.hob_shift_mm if self.y_start_mm is None else self.y_start_mm)
         out = [y]
         for part in range(j.parts):
             if part > 0:
-                y += j.shift_between_parts_mm
+                y, on_position, _ = self.next_part_y(y, on_position + 1)
                 out.append(y)
-            for i in range(len(j.cuts)):
-                z0, z1 = self.z_ends(i)
-                y += j.diagonal_shift_per_feed * (z1 - z0)
+            for i, (z0, z1) in self._passes():
+                y += self.shift_per_feed(i) * (z1 - z0)
                 out.append(y)
         return out
 
@@ -191,7 +392,7 @@ class JobPlan:
         shift included)."""
         rel = self.rel
         vz = self.z_velocity(cut_index)
-        vy = self.job.diagonal_shift_per_feed * vz
+        vy = self.shift_per_feed(cut_index) * vz
         rad_per_s = rel.k_y_rad_per_mm * vy + rel.k_z_rad_per_mm * vz
         return float(rel.k_b) * self.hob_velocity(cut_index) + math.degrees(rad_per_s)
 
@@ -233,8 +434,9 @@ class JobPlan:
             v_c / m.axes["C"].max_accel_units_per_s2,
             v_z / m.axes["Z"].max_accel_units_per_s2,
         ]
-        if "Y" in m.axes and self.job.diagonal_shift_per_feed:
-            times.append(abs(self.job.diagonal_shift_per_feed) * v_z / m.axes["Y"].max_accel_units_per_s2)
+        k = max(abs(self.shift_per_feed(i)) for i in cuts)
+        if "Y" in m.axes and k:
+            times.append(k * v_z / m.axes["Y"].max_accel_units_per_s2)
         return max(times)
 
     def time_left_s(self, part: int, cut_index: int, fraction: float) -> float:
@@ -266,7 +468,7 @@ class JobPlan:
             cuts.append(
                 {
                     "name": cut.name,
-                    "depth_mm": cut.depth_mm,
+                    "depth_mm": self.depth_mm(i),
                     "hob_rpm": cut.hob_speed_rpm,
                     "table_rpm": self.table_rpm(i),
                     "cutting_speed_m_per_min": math.pi * d_a0 * cut.hob_speed_rpm / 1000.0,

@@ -41,6 +41,8 @@ from .keys import (
     MACHINE_KEYS,
     MONITOR_KEYS,
     OVERRIDE_KEYS,
+    PROBE_KEYS,
+    SHIFT_KEYS,
     TAPER_KEYS,
 )
 from .loader import Loader, builtin_dir, builtin_profiles, display
@@ -55,6 +57,7 @@ from .model import (
     Job,
     Machine,
 )
+from .plan import MAX_TARGET_DX_MODULES, DrawingTarget, JobPlan, ShiftStrategy
 
 #: a hob's stated lead angle may differ from asin(z0 m_n / d0) by this much (catalogues round to 1')
 LEAD_ANGLE_TOL_DEG = 1.0 / 60.0
@@ -91,7 +94,82 @@ def gear_from(disp: str, doc: dict[str, Any], lo: Loader) -> Gear | None:
     if gear.root_radius_mm <= 0 or gear.root_radius_mm >= gear.tip_radius_mm:
         c.add("gear.root_diameter_mm", "root diameter must be in (0, tip diameter)")
         return None
+    _drawing_target(c, v, gear)
     return gear
+
+
+#: the two forms of a drawing's target: (target key, its deviations, the keys it needs, it alone takes)
+TARGET_FORMS = (
+    ("span_target_mm", ("span_upper_mm", "span_lower_mm"), (), ("span_teeth",)),
+    ("over_balls_target_mm", ("over_balls_upper_mm", "over_balls_lower_mm"), ("ball_diameter_mm",), ()),
+)
+
+
+def _drawing_target(c: Collector, v: dict[str, Any], gear: Gear) -> DrawingTarget | None:
+    """The drawing's span or over-balls target of a ``[gear]`` (docs/shop.md "Drawing
+    targets"); a mixture of the two forms, a lone deviation or a target further than
+    MAX_TARGET_DX_MODULES x m_n (as infeed) from the zero-backlash nominal is refused."""
+    given = [form for form in TARGET_FORMS if v.get(form[0]) is not None]
+    n = len(c)
+    if len(given) == 2:
+        c.add("gear.over_balls_target_mm", "give span_target_mm or over_balls_target_mm, not both")
+    for key, devs, needs, own in TARGET_FORMS:
+        present = [k for k in (*devs, *needs, *own) if v.get(k) is not None]
+        if v.get(key) is None:
+            for k in present:
+                c.add(f"gear.{k}", f"belongs to gear.{key}, which is not given")
+            continue
+        if sum(v.get(k) is not None for k in devs) == 1:
+            c.add(f"gear.{devs[0]}", f"give both gear.{devs[0]} and gear.{devs[1]}, or neither")
+        elif devs[0] in present and v[devs[0]] < v[devs[1]]:
+            up, low = v[devs[0]], v[devs[1]]
+            c.add(f"gear.{devs[0]}", f"upper deviation {up:g} mm is below the lower {low:g} mm")
+        for k in needs:
+            if v.get(k) is None:
+                c.add(f"gear.{k}", f"required with gear.{key}")
+    if len(c) > n or not given:
+        return None
+    key, devs, _, _ = given[0]
+    # k only with a span target (a gear without one needs no span, which some cannot have)
+    k_span = (v.get("span_teeth") or gear.span_teeth()) if key == "span_target_mm" else 0
+    if key == "span_target_mm" and k_span >= gear.teeth:
+        c.add("gear.span_teeth", f"k = {k_span} must be below the tooth count {gear.teeth}")
+        return None
+    target = DrawingTarget(
+        "span" if key == "span_target_mm" else "over_balls",
+        v[key],
+        v.get(devs[0]) or 0.0,
+        v.get(devs[1]) or 0.0,
+        k_span,
+        v.get("ball_diameter_mm") or 0.0,
+    )
+    try:
+        dx = target.offset_mm(gear)
+    except KinematicsError as exc:
+        c.add(f"gear.{key}", str(exc))
+        return None
+    limit = MAX_TARGET_DX_MODULES * gear.normal_module_mm
+    if not abs(dx) <= limit:
+        c.add(
+            f"gear.{key}",
+            f"aim {target.aim_mm:.4f} mm vs the zero-backlash {target.zero_backlash_mm(gear):.4f} mm asks "
+            f"dX {dx:+.4f} mm of the last cut: more than {MAX_TARGET_DX_MODULES:g} m_n = {limit:.4f} mm",
+        )
+        return None
+    return target
+
+
+def load_gear_target(path: Path) -> DrawingTarget | None:
+    """The drawing's target of a gear profile (None without one).  Its problems are
+    reported by :func:`gear_from` through the job's loader; here they are dropped."""
+    lo = Loader()
+    doc = lo.read(path, "gears", "gear")
+    if doc is None or not isinstance(doc.get("gear"), dict):
+        return None
+    c = lo.collector(display(path))
+    v = c.validate("gear", doc["gear"], GEAR_KEYS)
+    gear = gear_from(display(path), doc, Loader())
+    return None if gear is None or len(c) else _drawing_target(c, v, gear)
 
 
 def hob_from(disp: str, doc: dict[str, Any], lo: Loader) -> Hob | None:
@@ -242,7 +320,7 @@ def machine_from(path: Path, disp: str, doc: dict[str, Any], lo: Loader) -> Mach
     from .rules import machine_problems
 
     c = lo.collector(disp)
-    c.tables(doc, {"machine", "buses", "axes", "monitor", "overrides"}, {"machine", "buses", "axes"})
+    c.tables(doc, {"machine", "buses", "axes", "monitor", "overrides", "probe"}, {"machine", "buses", "axes"})
     n = len(c)
     m = c.validate("machine", doc.get("machine", {}), MACHINE_KEYS)
     buses = _buses(c, doc)
@@ -268,14 +346,41 @@ def machine_from(path: Path, disp: str, doc: dict[str, Any], lo: Loader) -> Mach
     if len(c) == k1 and not (mon["sync_fine_um"] < mon["sync_coarse_um"] < mon["sync_retract_um"]):
         c.add("monitor.sync_coarse_um", "windows must grow: sync_fine_um < sync_coarse_um < sync_retract_um")
     ov = c.validate("overrides", doc.get("overrides", {}), OVERRIDE_KEYS)
+    probe = _probe(c, lo, doc, axes)
     if len(c) > n:
         return None
     machine = Machine(
-        disp, m["name"], m["description"], m["cycle_ms"] / 1000.0, m["coupling"], buses, axes, mon, ov
+        disp, m["name"], m["description"], m["cycle_ms"] / 1000.0, m["coupling"], buses, axes, mon, ov, probe
     )
     for p in machine_problems(machine, lo.checked_drives):
         lo.problems.append(p)
     return None if len(c) > n else machine
+
+
+def _probe(
+    c: Collector, lo: Loader, doc: dict[str, Any], axes: dict[str, AxisConfig]
+) -> dict[str, Any] | None:
+    """The ``[probe]`` table (None when absent): its axis must be one of the machine's, and
+    that axis's drive profile must map the digital inputs every SYNC (CiA 402: 0x60FD in a
+    TPDO with transmission = 1)."""
+    k = len(c)
+    probe = c.validate("probe", doc["probe"], PROBE_KEYS) if "probe" in doc else None
+    if probe is None or len(c) > k:
+        return None
+    letter = probe["axis"]
+    cfg = axes.get(letter)
+    if cfg is None:
+        c.add("probe.axis", f"the machine has no axis {letter} ([axes.{letter}])")
+        return None
+    prof = lo.checked_drives.get(Path(cfg.drive).resolve())
+    if prof is not None and not getattr(prof, "maps_digital_inputs", False):
+        c.add(
+            "probe.axis",
+            f"the drive profile of axis {letter} ({display(Path(cfg.drive))}) maps no digital_inputs "
+            "(0x60FD) in a [[tpdo]] with transmission = 1 (its tpdo.objects): the probe input cannot "
+            "be read; use a profile that does (hobsync-cia402-probe)",
+        )
+    return probe
 
 
 def load_gear(path: Path | str, lo: Loader | None = None) -> Gear:
@@ -392,7 +497,7 @@ def load_job(path: Path | str, *, machine_rules: bool = True) -> Job:
     if doc is None:
         raise ProfileError(lo.problems)
     c = lo.collector(disp)
-    c.tables(doc, {"job", "cuts", "crowning", "taper", "diagonal"}, {"job", "cuts"})
+    c.tables(doc, {"job", "cuts", "crowning", "taper", "diagonal", "shift"}, {"job", "cuts"})
     j = c.validate("job", doc.get("job", {}), JOB_KEYS)
     refs: dict[str, Any] = {}
     for key, kind, loader in (
@@ -436,12 +541,100 @@ def load_job(path: Path | str, *, machine_rules: bool = True) -> Job:
         extras.get("crowning", 0.0),
         extras.get("taper", 0.0),
         extras.get("diagonal", 0.0),
+        {"drawing_target": target} if (target := load_gear_target(refs["gear"][0])) is not None else {},
     )
+    job = _with_hob_management(c, doc, job, refs["hob"][0])
+    if lo.problems:
+        raise ProfileError(lo.problems)
     if machine_rules:
         problems = job_problems(job)
         if problems:
             raise ProfileError(problems)
     return job
+
+
+# -- hob management (docs/shop.md, "Hob management") --------------------------------------
+def hob_life(path: Path | str) -> dict[str, Any]:
+    """A hob profile's life limits: ``{"life_parts": int | None, "life_m": float | None}``
+    (its ``[hob]`` table through ``extends``; ProfileError after problems)."""
+    path = Path(path)
+    lo = Loader()
+    doc = lo.read(path, "hobs", "hob")
+    load_hob(path)  # every problem of the hob profile first
+    if doc is None:
+        raise ProfileError(lo.problems)
+    v = lo.collector(display(path)).validate("hob", doc.get("hob", {}), HOB_KEYS)
+    return {"life_parts": v["life_parts"], "life_m": v["life_m"]}
+
+
+def _shift_table(c: Collector, doc: dict[str, Any], job: Job) -> ShiftStrategy | None:
+    """The job's ``[shift]`` table, checked against the job: the keys its strategy needs,
+    a Y axis, no second way of shifting, a step inside the usable hob length."""
+    if "shift" not in doc:
+        return None
+    n = len(c)
+    v = c.validate("shift", doc["shift"], SHIFT_KEYS)
+    if len(c) > n:
+        return None
+    strategy = v["strategy"]
+    needs = {
+        "per_part": ("step_mm",),
+        "every_n_parts": ("step_mm", "every_parts"),
+        "continuous": ("step_mm",),
+    }
+    for key in needs.get(strategy, ()):
+        if v[key] is None:
+            c.add(f"shift.{key}", f"required by shift.strategy = {strategy!r}")
+    for key in ("step_mm", "every_parts"):
+        if v[key] is not None and key not in needs.get(strategy, ()):
+            c.add(f"shift.{key}", f"not used by shift.strategy = {strategy!r}")
+    if strategy == "diagonal" and not job.diagonal_shift_per_feed:
+        c.add("shift.strategy", "'diagonal' needs a [diagonal] table with shift_per_feed")
+    if job.shift_between_parts_mm:
+        c.add("job.shift_between_parts_mm", "give the shift between parts here or as [shift], not both")
+    if "Y" not in job.machine.axes:
+        c.add("shift.strategy", f"a shift strategy needs a Y (shift) axis, which {job.machine.file} has not")
+    if len(c) > n:
+        return None
+    s = ShiftStrategy(strategy, v["step_mm"] or 0.0, v["every_parts"] or 1, v["at_end"])
+    plan = JobPlan.of(_replace_extra(job, {"shift": s}))
+    lo_y, hi_y = plan.shift_window_mm()
+    usable = hi_y - lo_y
+    walk = max(abs(s.step_mm), abs(plan.part_walk_mm()))
+    if usable <= 0 or walk > usable:
+        key = "shift.step_mm" if strategy != "diagonal" else "diagonal.shift_per_feed"
+        c.add(
+            key,
+            f"a step of {walk:.3f} mm does not fit the hob's usable length {usable:.3f} mm "
+            f"(hob length {job.hob.length_mm:g} mm less the working zone at the deepest cut)",
+        )
+        return None
+    y_axis = job.machine.axes["Y"]
+    for end, limit, beyond in ((lo_y, y_axis.min_position, "below"), (hi_y, y_axis.max_position, "above")):
+        if limit is not None and (end < limit if beyond == "below" else end > limit):
+            c.add(
+                "shift.strategy",
+                f"the usable hob length reaches Y = {end:.3f} mm, {beyond} axes.Y's soft limit {limit:g} mm "
+                f"of {job.machine.file}: the strategy walks the whole usable length",
+            )
+            return None
+    return s
+
+
+def _replace_extra(job: Job, extra: dict[str, Any]) -> Job:
+    import dataclasses
+
+    return dataclasses.replace(job, extra={**job.extra, **extra})
+
+
+def _with_hob_management(c: Collector, doc: dict[str, Any], job: Job, hob_path: Path) -> Job:
+    """The job with its ``[shift]`` strategy and its hob's life limits in ``job.extra``
+    (``"shift"``: :class:`ShiftStrategy`; ``"hob_life"``: :func:`hob_life`)."""
+    shift = _shift_table(c, doc, job)
+    extra: dict[str, Any] = {"hob_life": hob_life(hob_path)}
+    if shift is not None:
+        extra["shift"] = shift
+    return _replace_extra(job, extra)
 
 
 def check_file(path: Path | str) -> str:
@@ -484,8 +677,10 @@ __all__ = [
     "check_file",
     "gear_from",
     "hob_from",
+    "hob_life",
     "load_drive_profile",
     "load_gear",
+    "load_gear_target",
     "load_hob",
     "load_job",
     "load_machine",

@@ -51,6 +51,8 @@ from .keys import (
     MACHINE_KEYS,
     MONITOR_KEYS,
     OVERRIDE_KEYS,
+    PROBE_KEYS,
+    SHIFT_KEYS,
     TAPER_KEYS,
 )
 from .model import AXIS_LETTERS, REQUIRED_AXES, ROTARY_AXES
@@ -99,6 +101,10 @@ SERVER_SIDE: dict[str, tuple[str, ...]] = {
         "gear.helix_angle_deg must be >= 0 (the hand is gear.hand)",
         "gear.root_diameter_mm must be in (0, tip diameter), with the tip and root "
         "diameters defaulted from module, teeth, helix angle and profile shift",
+        "the drawing's target: span_target_mm or over_balls_target_mm, not both; deviations "
+        "both or neither, upper >= lower, each only with its target; ball_diameter_mm with "
+        "over_balls_target_mm; span_teeth below teeth; the aim within 0.25 m_n of X from the "
+        "zero-backlash value",
     ),
     "hob": (
         "hob.outside_diameter_mm must be larger than the pitch diameter (given, or from "
@@ -131,6 +137,9 @@ SERVER_SIDE: dict[str, tuple[str, ...]] = {
         "shift within the hob's length, the pass time, speeds and feeds within the axes' "
         "max_speed, the travel of every axis within its soft limits, a Y axis for a shift "
         "or diagonal hobbing",
+        "[shift]: the keys its strategy uses (step_mm, every_parts) and no others, not "
+        "together with job.shift_between_parts_mm, diagonal needs a [diagonal] table, a step "
+        "within the hob's usable length and the window within the Y soft limits",
     ),
 }
 
@@ -248,6 +257,7 @@ def _machine(complete: bool) -> dict[str, Any]:
         "axes": axes,
         "monitor": table_schema(MONITOR_KEYS, complete=complete),
         "overrides": table_schema(OVERRIDE_KEYS, complete=complete),
+        "probe": table_schema(PROBE_KEYS, complete=complete),
     }
     required = ["machine", "buses", "axes"] if complete else ["machine"]
     return _document(tables, required)
@@ -266,6 +276,7 @@ def _job(complete: bool) -> dict[str, Any]:
         "crowning": table_schema(CROWNING_KEYS, complete=complete),
         "taper": table_schema(TAPER_KEYS, complete=complete),
         "diagonal": table_schema(DIAGONAL_KEYS, complete=complete),
+        "shift": table_schema(SHIFT_KEYS, complete=complete),
     }
     required = ["job", "cuts"] if complete else ["job"]
     return _document(tables, required)

@@ -47,6 +47,7 @@ from hobsync.controller.runtime.operate import stop_jogs
 from hobsync.controller.runtime.runner import JobRunner, RunOptions, record_name
 from hobsync.drivers.base import DriveEvent
 
+from . import quality
 from .actions import apply_overrides, cycle_failed, estop_now, reset_faults, result_of, set_held
 from .jogging import check_jog, check_not_jogging, check_resume, jog_activity
 from .state import CommandRefused, State, check_legal, check_override, state_of
@@ -427,6 +428,13 @@ class MachineController:
                 )
 
         self._submit("confirm", lambda _c: r.ctx.confirmed.add(prompt_id), check)  # type: ignore[union-attr]
+
+    def measured(self, *, span_mm: float | None = None, over_balls_mm: float | None = None) -> dict[str, Any]:
+        """A part's measured W_k or M_dK corrects the next part's last cut (:mod:`.quality`)."""
+        r = self._need_job("measured")
+        corr = quality.correction(r, span_mm, over_balls_mm)
+        self._submit("measured", lambda _c: quality.apply(r, corr), lambda: quality.check_prompt(r))
+        return corr
 
     def set_override(self, feed: float | None = None, hob: float | None = None) -> None:
         """Feed and hob overrides, within the machine profile's ``[overrides]`` limits."""

@@ -37,6 +37,25 @@ __all__ = [
 #: the quantities that set the overall flank tolerance class
 GRADED = ("f_pt", "F_p", "F_a", "F_b")
 
+#: what the class is graded from, and what the model leaves out (the report and JSON say so)
+MODEL = {
+    "kind": "kinematic",
+    "graded_from": "the recorded actual motion of a perfect hob: a continuous involute-helicoid thread "
+    "with a sharp tip corner",
+    "not_modelled": [
+        "hob gashes: the generating flats of a finite number of gashes (about 2 um on real gears)",
+        "hob form and pitch errors",
+        "the hob's tip radius and protuberance",
+        "the blank's own errors",
+        "deflection of machine, arbor and part",
+        "thermal effects",
+    ],
+    "note": "a real gear from the same motion grades coarser: the class is a bound on the motion's share",
+}
+
+#: the job keys of flank modifications; any non-zero one has C_beta and the twist measured
+MODIFICATION_KEYS = ("crowning_um", "taper_deg", "diagonal_shift_per_feed")
+
 
 @dataclass
 class Inspection:
@@ -53,6 +72,7 @@ class Inspection:
         m = self.measurement
         return {
             "source": self.source,
+            "model": MODEL,
             "summary": m.summary(),
             "nominal": m.nominal,
             "iso1328_2013": {
@@ -63,6 +83,9 @@ class Inspection:
                 "rounding": iso1328.ROUNDING_RULE,
                 "out_of_range": self.iso_range_notes,
             },
+            "face_sections": m.face_sections,
+            "feed_marks": m.feed_marks,
+            "modifications": m.modifications,
             "settings": m.settings,
             "accounting": m.accounting,
         }
@@ -119,8 +142,15 @@ def inspect_arrays(
     face_z0 = float(job.get("face_z0_mm", 0.0) or 0.0)
     blank = job.get("blank_diameter_mm")
     tip = float(blank) / 2.0 if isinstance(blank, int | float) and math.isfinite(blank) else None
+    modified = {
+        k: float(v)
+        for k in MODIFICATION_KEYS
+        if isinstance(v := job.get(k), int | float) and math.isfinite(v) and v != 0
+    }
     try:
-        m = measure_gear(act, gear, hob, params, face_z0_mm=face_z0, tip_radius_mm=tip, commanded=cmd)
+        m = measure_gear(
+            act, gear, hob, params, face_z0_mm=face_z0, tip_radius_mm=tip, commanded=cmd, modified=modified
+        )
     except InspectionError as exc:
         raise ProfileError([Problem(source, "arrays.act_*", str(exc))]) from exc
     if cmd is None and params.compare_commanded:

@@ -6,7 +6,11 @@ Where and how (see docs/inspection.md):
 * **Rings.** The envelope (:mod:`.envelope`) is evaluated on rings: the reference circle
   at mid-face (pitch, thickness, runout), ``profile_points`` radii at mid-face spread
   evenly in roll length over the profile evaluation range (profile, span), and the
-  reference circle at ``helix_points`` slices over the helix evaluation range (helix).
+  reference circle at ``helix_points`` slices over the helix evaluation range (helix; by
+  default at least ``helix_points_per_feed`` = 8 per feed mark), the reference circle at
+  ``face_sections`` planes over that range (pitch and runout per section,
+  :mod:`.sections`), and, with a flank modification in the job, the profile radii at the
+  first and last section (twist).
 * **Flanks.** Looking at the gear from its top face (``Z = face_z0 + b``, the face away
   from the table) with a tooth tip up, the *right* flank of a tooth is the one on the
   right: the tooth's lower-``theta`` side (``theta`` counter-clockwise about +Z).
@@ -29,8 +33,9 @@ from typing import Any
 
 import numpy as np
 
-from hobsync.controller.kinematics.helicoid import Gear, Hob, inv, inv_inverse
+from hobsync.controller.kinematics.helicoid import Gear, Hob
 
+from . import sections as sec
 from .envelope import EnvelopeParams, HobModel, InspectionError, Passages, Trajectory, envelope_passages
 
 TWO_PI = 2.0 * math.pi
@@ -50,9 +55,10 @@ class InspectionParams:
 
     profile_points: int = 21  #: radii along the profile evaluation range (mid-face)
     helix_points: int | None = None  #: slices along the helix evaluation range; None: auto
-    helix_points_per_feed: float = 4.0  #: auto: slices per feed mark (axial feed per rev)
+    helix_points_per_feed: float = 8.0  #: auto: at least this many slices per feed mark (feed per rev)
     helix_points_min: int = 9
-    helix_points_max: int = 121
+    helix_points_max: int = 321  #: auto: at most (the report says when this caps the resolution)
+    face_sections: int = 5  #: transverse planes over the helix range for pitch and runout
     profile_margin: float = 0.05  #: fraction of the involute's roll length left out at each end
     compare_commanded: bool = True  #: also envelope the commanded motion (tooth phase)
     envelope: EnvelopeParams = field(default_factory=EnvelopeParams)
@@ -117,6 +123,10 @@ class Measurement:
     nominal: dict[str, Any]
     settings: dict[str, Any]
     accounting: dict[str, Any]
+    #: pitch and runout per face section and the worst (:func:`.sections.section_table`)
+    face_sections: dict[str, Any] = field(default_factory=dict)
+    feed_marks: dict[str, Any] = field(default_factory=dict)  #: :func:`.sections.feed_marks`
+    modifications: dict[str, Any] = field(default_factory=dict)  #: C_beta, S_alpha
 
     def summary(self) -> dict[str, Any]:
         fl = {k: v.summary() for k, v in self.flanks.items()}
@@ -235,11 +245,21 @@ class _Layout:
     radii: np.ndarray  #: ... as radii, mm
     zs: np.ndarray  #: helix evaluation points, mm
     z_mid: float  #: mid-face, mm
-    rings: list[tuple[float, float]]  #: (radius, z): the pitch ring, the profile, the helix
+    rings: list[tuple[float, float]]  #: (radius, z): pitch ring, profile, helix, sections, twist
+    sec_zs: np.ndarray  #: face sections (pitch, runout), mm
+    twist_zs: tuple[float, float] | None  #: the end sections where the profile is also measured
+    swivel_rad: float  #: median recorded A
+    hob_radius_mm: float  #: hob radius at the gear's reference circle at depth
 
 
 def _layout(
-    traj: Trajectory, gear: Gear, hm: HobModel, params: InspectionParams, face_z0_mm: float, ra: float
+    traj: Trajectory,
+    gear: Gear,
+    hm: HobModel,
+    params: InspectionParams,
+    face_z0_mm: float,
+    ra: float,
+    twist: bool,
 ) -> _Layout:
     """Depth and feed from the motion, then the profile and helix evaluation ranges."""
     rp, rb = gear.pitch_radius_mm, gear.base_radius_mm
@@ -247,9 +267,8 @@ def _layout(
     z_mid = face_z0_mm + b / 2.0
     # where the hob reached the reference circle at mid-face: depth, feed
     reach = traj.x_mm - hm.tip_radius_mm < rp
-    near = reach & (
-        np.abs(traj.z_mm - z_mid) <= hm.tip_radius_mm / max(abs(math.cos(float(np.median(traj.a_rad)))), 1e-6)
-    )
+    swivel = float(np.median(traj.a_rad))
+    near = reach & (np.abs(traj.z_mm - z_mid) <= hm.tip_radius_mm / max(abs(math.cos(swivel)), 1e-6))
     if not near.any():
         raise InspectionError(
             "the hob never reached the reference circle at mid-face (a dry run, or X too far out)"
@@ -273,6 +292,7 @@ def _layout(
     if params.helix_points is not None:
         n_hel = params.helix_points
     elif feed_mm > 0:
+        # at least helix_points_per_feed slices per feed mark (one mark per table turn)
         want = math.ceil(params.helix_points_per_feed * (b - 2 * trim) / feed_mm) + 1
         n_hel = int(min(max(want, params.helix_points_min), params.helix_points_max))
     else:
@@ -280,8 +300,15 @@ def _layout(
     zs = np.linspace(face_z0_mm + trim, face_z0_mm + b - trim, n_hel)
     if not zs[-1] - zs[0] > MIN_RANGE_MM:
         raise InspectionError(f"the helix evaluation range is empty (face width b = {b:.4g} mm)")
+    sec_zs = np.linspace(zs[0], zs[-1], params.face_sections)
+    twist_zs = (float(sec_zs[0]), float(sec_zs[-1])) if twist else None
     rings = [(rp, z_mid)] + [(float(r), z_mid) for r in radii] + [(rp, float(z)) for z in zs]
-    return _Layout(root_r, feed_mm, r_form, roll, radii, zs, z_mid, rings)
+    rings += [(rp, float(z)) for z in sec_zs]
+    for zt in twist_zs or ():
+        rings += [(float(r), zt) for r in radii]
+    # the hob radius through the reference circle: X at mid-face (crowning moves X along Z)
+    hob_r = float(traj.x_mm[idx[int(np.argmin(np.abs(traj.z_mm[idx] - z_mid)))]]) - rp
+    return _Layout(root_r, feed_mm, r_form, roll, radii, zs, z_mid, rings, sec_zs, twist_zs, swivel, hob_r)
 
 
 def _flank_angles(passages: Passages, lay: _Layout, teeth: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -307,6 +334,17 @@ def _flank_angles(passages: Passages, lay: _Layout, teeth: int) -> tuple[np.ndar
             for a in (up, low):
                 a[hel0 + j] = _align(a[hel0 + j], a[hel0 + j - step])
             j += step
+    # face sections: aligned to the nearest helix slice; twist profiles to their section
+    sec0 = hel0 + n_hel
+    for j, z in enumerate(lay.sec_zs):
+        near = hel0 + int(np.argmin(np.abs(lay.zs - z)))
+        for a in (up, low):
+            a[sec0 + j] = _align(a[sec0 + j], a[near])
+    for t, _zt in enumerate(lay.twist_zs or ()):
+        at_sec = sec0 + (0 if t == 0 else len(lay.sec_zs) - 1)
+        rows = slice(sec0 + len(lay.sec_zs) + t * n_prof, sec0 + len(lay.sec_zs) + (t + 1) * n_prof)
+        for a in (up, low):
+            a[rows] = _align(a[rows], a[at_sec])
     if np.isnan(ext).any():
         raise InspectionError(
             f"{int(np.isnan(ext).sum())} flank points in the evaluation ranges were never cut "
@@ -321,6 +359,22 @@ def _flank_angles(passages: Passages, lay: _Layout, teeth: int) -> tuple[np.ndar
     right = up  # the upper boundary of space i is the right flank of tooth i
     left = np.concatenate([low[:, 1:], low[:, :1] + TWO_PI], axis=1)  # lower boundary of the next
     return right, left, ext
+
+
+def _profile(
+    gear: Gear, lay: _Layout, right: np.ndarray, left: np.ndarray, first: int
+) -> tuple[np.ndarray, ...]:
+    """Profile traces (right, left; material +, um) and base angles of the profile rings
+    starting at ring ``first``: right flank theta = theta0 + inv(alpha), left theta0 - inv(alpha)."""
+    rb = gear.base_radius_mm
+    rows = slice(first, first + len(lay.radii))
+    alpha = np.arccos(rb / lay.radii)
+    inv_r = np.tan(alpha) - alpha
+    base_r = right[rows] - inv_r[:, None]
+    base_l = left[rows] + inv_r[:, None]
+    e_pr = (-rb * (base_r - base_r.mean(axis=0)) * 1000.0).T
+    e_pl = (rb * (base_l - base_l.mean(axis=0)) * 1000.0).T
+    return e_pr, e_pl, base_r, base_l
 
 
 def _helix(gear: Gear, lay: _Layout, right: np.ndarray, left: np.ndarray) -> tuple[Any, ...]:
@@ -363,13 +417,7 @@ def _size(
     th0l_k = np.roll(th0l, -(k_span - 1)) + TWO_PI * (np.arange(teeth) + k_span - 1 >= teeth)
     cos_bb = math.sqrt(1.0 - (math.sin(beta_r) * math.cos(gear.alpha_n_rad)) ** 2)
     span = rb * (th0l_k - th0r) * cos_bb
-    at = gear.transverse_pressure_angle_rad
-    tau_b = gear.normal_tooth_thickness_mm / math.cos(gear.beta_rad) / rp + 2.0 * inv(at)
-    eta0 = (TWO_PI / teeth - tau_b) / 2.0
-    ball = eta0 + inv(at)  # ball radius / r_b: centre on the nominal reference circle
-    eta = (np.roll(th0r, -1) + TWO_PI * (np.arange(teeth) == teeth - 1) - th0l) / 2.0
-    centre = np.array([rb / math.cos(inv_inverse(max(ball - e, 0.0))) for e in eta])
-    runout = float(np.ptp(centre) * 1000.0)
+    runout, ball = sec.ball_runout_um(gear, teeth, th0r, th0l)
     return thickness, k_span, span, runout, ball
 
 
@@ -431,6 +479,16 @@ def _report_tables(
         "profile_range_diameter_mm": [float(2 * lay.radii[0]), float(2 * lay.radii[-1])],
         "form_diameter_mm": 2 * lay.r_form,
         "helix_points": len(lay.zs),
+        "helix_points_per_feed_mark": (
+            None if lay.feed_mm <= 0 else (len(lay.zs) - 1) * lay.feed_mm / float(lay.zs[-1] - lay.zs[0])
+        ),
+        "helix_points_rule": (
+            "given"
+            if params.helix_points is not None
+            else f"from the feed: at least {params.helix_points_per_feed:g} per feed mark "
+            f"({params.helix_points_min}..{params.helix_points_max})"
+        ),
+        "face_sections_z_mm": [float(z) for z in lay.sec_zs],
         "helix_range_z_mm": [float(lay.zs[0]), float(lay.zs[-1])],
         "feed_mm_per_rev": lay.feed_mm,
         "samples_per_passage": params.envelope.samples_per_passage,
@@ -456,13 +514,18 @@ def measure_gear(
     face_z0_mm: float = 0.0,
     tip_radius_mm: float | None = None,
     commanded: Trajectory | None = None,
+    modified: dict[str, float] | None = None,
 ) -> Measurement:
-    """Envelope ``traj`` and measure the gear it cut (see the module docstring)."""
+    """Envelope ``traj`` and measure the gear it cut (see the module docstring).
+
+    ``modified``: the job's flank modifications that are non-zero (``crowning_um``,
+    ``taper_deg``, ``diagonal_shift_per_feed``); with any, C_beta and the profile twist
+    are measured (the profile also at the two end sections)."""
     t_start = time.perf_counter()
     hm = HobModel.from_hob(hob)
-    rp, rb = gear.pitch_radius_mm, gear.base_radius_mm
+    rp = gear.pitch_radius_mm
     ra = gear.tip_radius_mm if tip_radius_mm is None else tip_radius_mm
-    lay = _layout(traj, gear, hm, params, face_z0_mm, ra)
+    lay = _layout(traj, gear, hm, params, face_z0_mm, ra, bool(modified))
     passages = envelope_passages(traj, hm, lay.rings, params.envelope)
     teeth, teeth_exact = count_teeth(passages, 0)
     if abs(teeth_exact - teeth) > TEETH_WHOLE_TOL * teeth or teeth < 3:
@@ -471,31 +534,28 @@ def measure_gear(
             f"{teeth_exact:.4f} tooth spaces per table turn"
         )
     right, left, ext = _flank_angles(passages, lay, teeth)
-    # profile (mid-face): right flank theta = theta0 + inv(alpha), left theta0 - inv(alpha)
-    prof = slice(1, 1 + len(lay.radii))
-    alpha = np.arccos(rb / lay.radii)
-    inv_r = np.tan(alpha) - alpha
-    base_r = right[prof] - inv_r[:, None]
-    base_l = left[prof] + inv_r[:, None]
-    e_pr = (-rb * (base_r - base_r.mean(axis=0)) * 1000.0).T
-    e_pl = (rb * (base_l - base_l.mean(axis=0)) * 1000.0).T
+    n_prof, n_hel, n_sec = len(lay.radii), len(lay.zs), len(lay.sec_zs)
+    e_pr, e_pl, base_r, base_l = _profile(gear, lay, right, left, 1)
     e_hr, e_hl, helix_deg, hand, lead = _helix(gear, lay, right, left)
-    # pitch (reference circle, mid-face)
-    ideal = np.arange(teeth) * TWO_PI / teeth
-
-    def pitch(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d = rp * (theta - ideal) * 1000.0
-        d = d - d.mean()
-        return d, d - np.roll(d, 1)
-
     flanks: dict[str, FlankData] = {}
     for name, e_p, e_h, th in (("right", e_pr, e_hr, right[0]), ("left", e_pl, e_hl, left[0])):
         dev = _flank_deviations(e_p, lay.roll, e_h, lay.zs)
-        cum, single = pitch(th)
+        cum, single = sec.pitch_deviations(th, rp, teeth)  # reference circle, mid-face
         flanks[name] = FlankData(e_p, e_h, cum, single, *dev)
     thickness, k_span, span, runout, ball = _size(gear, teeth, helix_deg, right, left, base_r, base_l)
     phase, evals_cmd = _phase_um(commanded, hm, lay, params, ext, teeth, rp)
     nominal, settings, accounting = _report_tables(gear, k_span, params, lay, ball, passages, evals_cmd, traj)
+    s0 = 1 + n_prof + n_hel
+    face = sec.section_table(gear, teeth, lay.sec_zs, right[s0 : s0 + n_sec], left[s0 : s0 + n_sec])
+    marks = sec.feed_marks(gear, lay.feed_mm, lay.swivel_rad, lay.hob_radius_mm, [e_hr, e_hl], lay.zs)
+    twist = None
+    if lay.twist_zs is not None:
+        ends = [_profile(gear, lay, right, left, s0 + n_sec + t * n_prof) for t in (0, 1)]
+        twist = {}
+        for i, name in ((0, "right"), (1, "left")):
+            f_ha = [_line_fit(lay.roll, e[i])[0] * (lay.roll[-1] - lay.roll[0]) for e in ends]
+            twist[name] = f_ha[1] - f_ha[0]
+    mods = sec.modification_table(modified or {}, lay.zs, {"right": e_hr, "left": e_hl}, twist, lay.twist_zs)
     accounting["seconds"] = time.perf_counter() - t_start
     return Measurement(
         teeth,
@@ -516,4 +576,7 @@ def measure_gear(
         nominal,
         settings,
         accounting,
+        face,
+        marks,
+        mods,
     )

@@ -41,8 +41,17 @@ def summary_lines(ins: Inspection) -> list[str]:
         f"cut gear: {s['teeth']} teeth, {lead}, s_n {s['thickness_mm']['mean']:.4f} mm, "
         f"W_{s['span_teeth']} {s['span_mm']['mean']:.4f} mm",
         f"f_pt {w['f_pt']:.2f}  F_p {w['F_p']:.2f}  F_alpha {w['F_a']:.2f}  F_beta {w['F_b']:.2f} um  "
-        f"-> ISO 1328-1:2013 class {_class_text(ins.overall_class)}",
+        f"-> ISO 1328-1:2013 class {_class_text(ins.overall_class)} (kinematic: a perfect hob's motion)",
     ]
+
+
+def model_line(ins: Inspection) -> str:
+    """The one line that says what the class is graded from and what is not modelled."""
+    from . import MODEL
+
+    return f"class is {MODEL['kind']}: graded from {MODEL['graded_from']}; not modelled: " + "; ".join(
+        MODEL["not_modelled"]
+    )
 
 
 def _class_text(a: int) -> str:
@@ -81,7 +90,7 @@ def print_report(ins: Inspection, console: Any | None = None) -> None:
             f"{n['span_mm']:.4f}",
         ),
         ("root diameter, mm", f"{s['root_diameter_mm']:.4f}", f"{n['root_diameter_mm']:.4f}"),
-        ("runout F_r (ball), um", f"{s['runout_um']:.2f}", "-"),
+        ("runout F_r (ball) at mid-face, incl. feed marks, um", f"{s['runout_um']:.2f}", "-"),
         (
             "tooth phase vs commanded motion, um at d",
             "-" if s["phase_vs_command_um"] is None else f"{s['phase_vs_command_um']:+.3f}",
@@ -123,16 +132,69 @@ def print_report(ins: Inspection, console: Any | None = None) -> None:
         f"[bold]{_class_text(ins.overall_class)}[/]  (tolerances shown for class {a})"
     )
     con.print(f"rounding: {iso1328.ROUNDING_RULE}")
+    con.print(model_line(ins), soft_wrap=True)
     for note in ins.iso_range_notes:
         con.print(f"note: outside ISO 1328-1:2013's range of application: {note}")
+    _print_sections(con, ins)
+    _print_settings(con, ins)
+
+
+def _print_settings(con: Any, ins: Inspection) -> None:
+    """Where and how finely the gear was measured, and what it took."""
+    m = ins.measurement
     st, ac = m.settings, m.accounting
     con.print(
         f"measured on {ac['rings']} rings: {st['profile_points']} profile points over d = "
         f"{st['profile_range_diameter_mm'][0]:.3f}..{st['profile_range_diameter_mm'][1]:.3f} mm at mid-face, "
         f"{st['helix_points']} helix points over z = "
-        f"{st['helix_range_z_mm'][0]:.2f}..{st['helix_range_z_mm'][1]:.2f} mm; "
+        f"{st['helix_range_z_mm'][0]:.2f}..{st['helix_range_z_mm'][1]:.2f} mm"
+        + (
+            ""
+            if st["helix_points_per_feed_mark"] is None
+            else f" ({st['helix_points_per_feed_mark']:.1f} per feed mark; {st['helix_points_rule']})"
+        )
+        + f", {len(st['face_sections_z_mm'])} face sections; "
         f"{ac['passages']} thread passages, {ac['flank_crossings']} flank crossings, {ac['seconds']:.1f} s"
     )
+
+
+def _print_sections(con: Any, ins: Inspection) -> None:
+    """Pitch and runout per face section, the feed-mark depth, C_beta and twist."""
+    from rich.table import Table
+
+    m = ins.measurement
+    fs, fm, mods = m.face_sections, m.feed_marks, m.modifications
+    t = Table(title="Pitch and runout at the face sections, um")
+    for col in ("z, mm", "f_pt", "F_p", "F_r"):
+        t.add_column(col, justify="right")
+    for r in fs["sections"]:
+        t.add_row(f"{r['z_mm']:.3f}", f"{r['f_pt_um']:.2f}", f"{r['F_p_um']:.2f}", f"{r['F_r_um']:.2f}")
+    w = fs["worst"]
+    t.add_row("worst", f"{w['f_pt_um']:.2f}", f"{w['F_p_um']:.2f}", f"{w['F_r_um']:.2f}")
+    con.print(t)
+    con.print(f"note: {fs['note']}", soft_wrap=True)
+    con.print(
+        f"feed-mark depth at {fm['feed_mm_per_rev']:.3f} mm/rev: theory {fm['theory_um']:.2f} um "
+        f"({fm['formula']}, rho = {fm['hob_radius_at_reference_circle_mm']:.3f} mm), "
+        + (
+            "not measurable (fewer than 2 helix points per mark or fewer than 2 marks)"
+            if fm["measured_um"] is None
+            else f"measured {fm['measured_um']:.2f} um ({fm['measured_as']})"
+        ),
+        soft_wrap=True,
+    )
+    if not mods.get("measured"):
+        con.print(f"C_beta, twist: {mods['why_not']}", soft_wrap=True)
+        return
+    parts = [
+        f"C_beta {f} {v['mean']:+.2f} um [{v['min']:+.2f} .. {v['max']:+.2f}]"
+        for f, v in mods["C_beta_um"].items()
+    ]
+    parts += [
+        f"twist S_alpha {f} {v['mean']:+.2f} um [{v['min']:+.2f} .. {v['max']:+.2f}]"
+        for f, v in mods.get("S_alpha_um", {}).items()
+    ]
+    con.print("; ".join(parts), soft_wrap=True)
 
 
 def plot(ins: Inspection, path: str | Path) -> Path:

@@ -47,6 +47,12 @@ class PassSpec:
     face_z0_mm: float = 0.0  #: the face runs from face_z0 to face_z0 + b (table side first)
     overrun_mm: float | None = None  #: beyond each face end; default: contact half-length + 1 mm
     k_z_sign: int = 1  #: -1 flips the helical differential (a deliberate error)
+    #: crowning as the plan's X(Z) sets it (config/plan.py ``x_profile``): X less
+    #: C / tan(alpha_n) (2 (Z - mid-face) / b)^2; unlike the plan the parabola is not clamped
+    #: at the face ends, so that the hand formula holds out to them (inside the face they agree)
+    crowning_um: float = 0.0
+    #: diagonal hobbing: Y = shift + k (Z - Z_start), the table following K_Y Y
+    diagonal_shift_per_feed: float = 0.0
 
 
 def _plain(obj: Any) -> Any:
@@ -97,10 +103,12 @@ def ideal_record(
     t = np.arange(n) * spec.cycle_s
     b = w_b * t
     z = z_start + v_z * t
-    y = np.full(n, spec.shift_mm)
+    y = spec.shift_mm + spec.diagonal_shift_per_feed * (z - z_start)
+    u = 2.0 * (z - spec.face_z0_mm - gear.face_width_mm / 2.0) / gear.face_width_mm
+    x_z = x - spec.crowning_um / 1000.0 / math.tan(gear.alpha_n_rad) * u * u
     c = float(rel.k_b) * b + rel.k_y_rad_per_mm * y + spec.k_z_sign * rel.k_z_rad_per_mm * z
     arrays: dict[str, np.ndarray] = {"t_s": t}
-    for name, v in (("B", np.degrees(b)), ("C", np.degrees(c)), ("X", np.full(n, x)), ("Y", y), ("Z", z)):
+    for name, v in (("B", np.degrees(b)), ("C", np.degrees(c)), ("X", x_z), ("Y", y), ("Z", z)):
         arrays[f"cmd_{name}"] = v
         arrays[f"act_{name}"] = v.copy()
     arrays["sync_error_um"] = np.zeros(n)
@@ -120,6 +128,8 @@ def ideal_record(
                 }
             ],
             "face_z0_mm": spec.face_z0_mm,
+            "crowning_um": spec.crowning_um,
+            "diagonal_shift_per_feed": spec.diagonal_shift_per_feed,
         },
         "machine": {
             "name": "synthetic",

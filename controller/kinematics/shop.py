@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from hobsync.controller.errors import KinematicsError
 
-from .helicoid import Gear, Hob, inv
+from .helicoid import Gear, Hob, inv, inv_inverse
 from .hobbing import design_shaft_angle, swivel_from_shaft_angle
 from .mesh import pitch_point
 
@@ -202,3 +202,68 @@ def resharpened_hob(gear: Gear, hob: Hob, new_outside_diameter_mm: float) -> Res
         d_old_sigma,
         err,
     )
+
+
+# -- over balls (pins): M_dK ------------------------------------------------------------------
+def _ball_terms(gear: Gear, ball_diameter_mm: float) -> tuple[float, float]:
+    """(inv alpha_t + D_M / (m_n z cos alpha_n) - pi / z, the factor of 2 r_M in M_dK)."""
+    z, mn = gear.teeth, gear.normal_module_mm
+    if ball_diameter_mm <= 0:
+        raise KinematicsError(f"ball diameter {ball_diameter_mm!r} mm must be > 0")
+    base = inv(gear.transverse_pressure_angle_rad) + ball_diameter_mm / (mn * z * math.cos(gear.alpha_n_rad))
+    factor = 1.0 if z % 2 == 0 else math.cos(math.pi / (2 * z))
+    return base - math.pi / z, factor
+
+
+def over_balls_mm(gear: Gear, ball_diameter_mm: float, normal_thickness_mm: float | None = None) -> float:
+    """The dimension over two balls (pins) M_dK of an external gear, mm.
+
+    The ball's centre lies on the space's centre line, D_M / 2 from each flank along the
+    flank's normal; that normal lies in the base tangent plane at the base helix angle
+    beta_b to the transverse plane, so in the transverse plane the centre lies on the flank's
+    involute shifted by D_M / (2 cos beta_b) along the base circle:
+
+        inv alpha_Mt = inv alpha_t + s_n / (m_n z) + D_M / (m_n z cos alpha_n) - pi / z
+        (using d_b cos beta_b = m_n z cos alpha_n and s_t / d = s_n / (m_n z))
+        r_M = r_b / cos alpha_Mt;   M_dK = 2 r_M + D_M (z even),
+        M_dK = 2 r_M cos(pi / (2 z)) + D_M (z odd: the balls sit in gaps half a pitch off
+        the diametral line).
+
+    ``normal_thickness_mm``: the normal arc thickness at the reference circle (default the
+    zero-backlash design thickness).  Both balls lie in one transverse plane; the formula is
+    that of DIN 3960 and agrees with a ball placed numerically against the helicoid flanks
+    (tests/controller/shop_targets/test_over_balls.py)."""
+    s_n = gear.normal_tooth_thickness_mm if normal_thickness_mm is None else normal_thickness_mm
+    base, factor = _ball_terms(gear, ball_diameter_mm)
+    inv_m = base + s_n / (gear.normal_module_mm * gear.teeth)
+    if inv_m <= 0:
+        raise KinematicsError(f"a ball of {ball_diameter_mm:g} mm does not reach the flanks (inv a_Mt <= 0)")
+    alpha_m = inv_inverse(inv_m)
+    return 2.0 * gear.base_radius_mm / math.cos(alpha_m) * factor + ball_diameter_mm
+
+
+def thickness_from_over_balls_mm(gear: Gear, ball_diameter_mm: float, over_balls: float) -> float:
+    """The normal arc thickness at the reference circle that gives ``over_balls`` (M_dK, mm):
+    the exact inverse of :func:`over_balls_mm`."""
+    base, factor = _ball_terms(gear, ball_diameter_mm)
+    r_m = (over_balls - ball_diameter_mm) / (2.0 * factor)
+    if r_m <= gear.base_radius_mm:
+        raise KinematicsError(
+            f"M_dK {over_balls:g} mm puts the ball centre inside the base circle {gear.base_radius_mm:.4f} mm"
+        )
+    return (inv(math.acos(gear.base_radius_mm / r_m)) - base) * gear.normal_module_mm * gear.teeth
+
+
+def infeed_from_over_balls_mm(
+    gear: Gear, ball_diameter_mm: float, measured_mm: float, target_mm: float | None = None
+) -> float:
+    """Radial correction dX (mm, + = out) that turns a measured M_dK into the target (default
+    the zero-backlash nominal): both become normal thicknesses (exact inverse), then
+    ds_n = 2 dX tan(alpha_n) (:func:`infeed_from_thickness_mm`)."""
+    target = over_balls_mm(gear, ball_diameter_mm) if target_mm is None else target_mm
+    return infeed_from_thickness_mm(
+        gear,
+        thickness_from_over_balls_mm(gear, ball_diameter_mm, measured_mm),
+        thickness_from_over_balls_mm(gear, ball_diameter_mm, target),
+    )
+

@@ -127,35 +127,81 @@ def summary_text(
     return t
 
 
-def plot(arrays: dict[str, np.ndarray], path: str, *, title: str) -> None:
-    import matplotlib
+#: the plot's panels: (y label, unit, [(column, scale to the unit, label)], symlog threshold).
+#: Speeds use a symmetric-log axis (linear within the threshold), so a table at 30 rpm or a
+#: feed of 60 mm/min stays readable under a hob at 900 rpm or a rapid at 3000 mm/min.  The
+#: hob's position is left out (its angle grows by its speed: the rpm panel says it).
+PLOT_PANELS: tuple[tuple[str, str, tuple[tuple[str, float, str], ...], float | None], ...] = (
+    ("position", "deg", (("act_C", 1.0, "C"), ("act_A", 1.0, "A")), None),
+    ("position", "mm", (("act_X", 1.0, "X"), ("act_Y", 1.0, "Y"), ("act_Z", 1.0, "Z")), None),
+    ("speed", "rpm", (("vel_B", 1 / 6.0, "B"), ("vel_C", 1 / 6.0, "C")), 1.0),
+    ("feed", "mm/min", (("vel_X", 60.0, "X"), ("vel_Y", 60.0, "Y"), ("vel_Z", 60.0, "Z")), 1.0),
+)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def sync_windows_um(meta: dict[str, Any] | None) -> dict[str, float]:
+    """The machine's fine and coarse sync windows from a record's meta (``machine.monitor``),
+    µm at the pitch circle; only those the meta gives."""
+    mon = ((meta or {}).get("machine") or {}).get("monitor") or {}
+    out = {}
+    for name in ("fine", "coarse"):
+        v = mon.get(f"sync_{name}_um") if isinstance(mon, dict) else None
+        if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0:
+            out[name] = float(v)
+    return out
+
+
+def cut_spans(arrays: dict[str, np.ndarray]) -> list[tuple[float, float]]:
+    """(start, end) times of each run of rows in phase ``cut`` (the record's ``phase`` column)."""
+    t = arrays["t_s"]
+    phase = arrays.get("phase")
+    if phase is None or not t.size:
+        return []
+    cutting = np.concatenate(([False], phase == PHASE_CODES["cut"], [False]))
+    edges = np.flatnonzero(np.diff(cutting.astype(np.int8)))
+    return [(float(t[a]), float(t[b - 1])) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+
+
+def plot_figure(arrays: dict[str, np.ndarray], *, title: str, meta: dict[str, Any] | None = None) -> Any:
+    """The run plot as a matplotlib Figure: axis positions (deg, mm) and speeds (rpm, mm/min)
+    on panels of their own, then the sync error with the machine's fine and coarse windows
+    (from ``meta``, when it gives them); the cuts shaded on every panel."""
+    from matplotlib.figure import Figure
 
     t = arrays["t_s"]
-    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(10, 6))
-    a1.plot(t, arrays["sync_error_um"], lw=0.8)
-    a1.set_ylabel("sync error at pitch circle, µm")
-    a1.grid(True)
-    a1.set_title(title)
-    for axis, scale, unit in (
-        ("B", 1 / 6.0, "rpm"),
-        ("C", 1 / 6.0, "rpm"),
-        ("X", 60.0, "mm/min"),
-        ("Z", 60.0, "mm/min"),
-        ("Y", 60.0, "mm/min"),
-    ):
-        key = f"vel_{axis}"
-        if key in arrays:
-            a2.plot(t, arrays[key] * scale, lw=0.8, label=f"{axis} ({unit})")
-    a2.set_ylabel("actual velocity")
-    a2.set_xlabel("t, s")
-    a2.legend(loc="upper right", fontsize=8)
-    a2.grid(True)
+    fig = Figure(figsize=(10, 11))
+    axes = fig.subplots(len(PLOT_PANELS) + 1, 1, sharex=True)
+    spans = cut_spans(arrays)
+    for ax, (what, unit, traces, symlog) in zip(axes, PLOT_PANELS, strict=False):
+        for column, scale, label in traces:
+            if column in arrays and np.isfinite(arrays[column]).any():
+                ax.plot(t, arrays[column] * scale, lw=0.8, label=label)
+        ax.set_ylabel(f"{what}, {unit}")
+        if symlog is not None:
+            ax.set_yscale("symlog", linthresh=symlog)
+        if ax.lines:
+            ax.legend(loc="upper right", fontsize=8)
+    err = axes[-1]
+    err.plot(t, arrays["sync_error_um"], lw=0.8, color="black", label="sync error")
+    for (name, value), color in zip(sync_windows_um(meta).items(), ("tab:green", "tab:red"), strict=False):
+        err.axhline(value, color=color, ls="--", lw=0.8, label=f"{name} window ±{value:g} µm")
+        err.axhline(-value, color=color, ls="--", lw=0.8, label=f"_{name} window")
+    err.set_ylabel("sync error at pitch circle, µm")
+    err.set_xlabel("t, s")
+    err.legend(loc="upper right", fontsize=8)
+    for ax in axes:
+        for t0, t1 in spans:
+            ax.axvspan(t0, t1, color="tab:orange", alpha=0.15, lw=0, label="_cut")
+        ax.grid(True)
+    axes[0].set_title(title + ("; shaded: cuts" if spans else ""))
     fig.tight_layout()
+    return fig
+
+
+def plot(arrays: dict[str, np.ndarray], path: str, *, title: str, meta: dict[str, Any] | None = None) -> None:
+    """Write :func:`plot_figure` to ``path`` (PNG, 100 dpi)."""
+    fig = plot_figure(arrays, title=title, meta=meta)
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def _dry_run_line(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> str:

@@ -32,7 +32,7 @@ class Prompt:
     """An operator prompt: nothing moves until it is confirmed (``confirm(id)``)."""
 
     id: str
-    kind: str  #: swivel, tool_change, load_part
+    kind: str  #: swivel, tool_change, load_part, hob_life, hob_shift_end
     text: str
     values: dict[str, Any] = field(default_factory=dict)  #: what the operator must set
 
@@ -97,6 +97,11 @@ class RunContext:
     part_hook: Callable[[str, int], None] | None = None
     #: every event also goes here (the controller's event log); None: only the record
     sink: Callable[[dict[str, Any]], None] | None = None
+    # -- the hob state (docs/shop.md, "Hob management"; :mod:`hobsync.controller.shop`) ----
+    hob_tracker: Any = None  #: HobTracker, or None: no hob state kept
+    hob_first: tuple[float, int, bool] | None = None  #: (Y, parts at that Y, wrapped) of part 1
+    part_y_mm: float | None = None  #: the present part's start Y of the [shift] strategy
+    parts_on_position: int = 0  #: parts cut at part_y_mm before the present one
 
     # -- events and phases ----------------------------------------------------------------
     def event(self, kind: str, message: str, **fields: Any) -> None:

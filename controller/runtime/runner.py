@@ -23,6 +23,7 @@ run raises :class:`~hobsync.controller.errors.ProfileError` with every problem.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -30,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from hobsync.controller.config.model import Job
-from hobsync.controller.config.plan import JobPlan
+from hobsync.controller.config.plan import JobPlan, measured_correction_mm
 from hobsync.controller.config.rules import job_problems
 from hobsync.controller.errors import ControllerError, DriveError, ProfileError
 from hobsync.controller.kinematics.egb import AxisScale, ElectronicGearbox
@@ -85,6 +86,9 @@ class RunOptions:
     #: operator prompts (manual swivel, tool change, load the next part) are confirmed as
     #: they come; False: they wait for ``confirm`` (the controller's operator)
     unattended: bool = True
+    #: the hob state folder (docs/shop.md, "Hob management"); None: ``$HOBSYNC_STATE_DIR``,
+    #: else (only for a job with a ``[shift]`` strategy) the XDG state home's ``hobsync``
+    state_dir: Path | None = None
 
 
 @dataclass
@@ -113,9 +117,8 @@ class JobRunner:
         self.infeed_correction_mm = self.opt.infeed_correction_mm
         self.span_correction_mm: float | None = None
         if self.opt.measured_span_mm is not None:
-            from hobsync.controller.kinematics.shop import infeed_from_span_mm
-
-            self.span_correction_mm = infeed_from_span_mm(job.gear, self.opt.measured_span_mm)
+            # against the drawing's target when the gear has one
+            self.span_correction_mm = measured_correction_mm(job, span_mm=self.opt.measured_span_mm)
             self.infeed_correction_mm += self.span_correction_mm
         problems = job_problems(
             job,
@@ -128,7 +131,12 @@ class JobRunner:
             raise ProfileError(problems)
         self.faults = FaultSchedule(self.opt.faults, job.machine)
         self._clock: Any = None
+        self.hob_tracker = _hob_tracker(job, self.opt)
         self.plan = JobPlan.of(job, dry_run=self.opt.dry_run, infeed_correction_mm=self.infeed_correction_mm)
+        if self.hob_tracker is not None:
+            self.hob_first = self.hob_tracker.first_part(self.plan)
+            self.plan = dataclasses.replace(self.plan, y_start_mm=self.hob_first[0])
+            self.hob_tracker.plan = self.plan
         self.ctx: RunContext | None = None  #: made once the machine is open
         rec_path = self.opt.record_path or Path(record_name(job))
         self.records = PartRecords(rec_path, job.parts, self._meta, self.period_s)
@@ -163,11 +171,16 @@ class JobRunner:
         if kind_problems:
             raise ProfileError(kind_problems)
         self.ctx = ctx = self._build(self.records.current)
+        if self.opt.tooth_gap_sensor is not None:
+            self.opt.tooth_gap_sensor.bind(ctx.axes)  # a drive-input sensor reads its axis's actuals
         self._supervisor = Supervisor(ctx)
         self._clock = clock
         self._engine = engine
         ctx.part_hook = self._part_hook
         ctx.unattended = self.opt.unattended
+        if self.hob_tracker is not None:
+            ctx.hob_tracker = self.hob_tracker
+            ctx.hob_first = self.hob_first
         ctx.sink = self._on_event
         for a in ctx.axes.values():
             # bumpless on an open machine: a drive that is on holds the last command it was
@@ -506,6 +519,22 @@ class JobRunner:
 
     def result(self) -> RunResult:
         return run_result(self)
+
+
+def _hob_tracker(job: Job, opt: RunOptions) -> Any:
+    """The run's hob state (:class:`hobsync.controller.shop.tracker.HobTracker`), or None:
+    kept when a state folder is given (``RunOptions.state_dir``, ``$HOBSYNC_STATE_DIR``) or
+    the job declares a ``[shift]`` strategy; never in a dry run (nothing is cut).  A state
+    file that does not read is a ProfileError (the job is refused before anything moves)."""
+    import os
+
+    from hobsync.controller.shop.hobstate import ENV_STATE_DIR, state_dir
+    from hobsync.controller.shop.tracker import HobTracker
+
+    given = opt.state_dir is not None or bool(os.environ.get(ENV_STATE_DIR))
+    if opt.dry_run or not (given or "shift" in job.extra):
+        return None
+    return HobTracker(state_dir(opt.state_dir), JobPlan.of(job))
 
 
 def record_name(job: Job) -> str:

@@ -34,10 +34,14 @@ Implementations:
 
 * :class:`SimulatedToothGapProbe`: the probe modelled from the table's actual position
   and the tooth phase of a simulated pre-cut gear (which a test sets);
-* :class:`DriveInputToothGapSensor`: the real-hardware hook, a digital input read through
-  a drive (CiA 402 0x60FD digital inputs, or a touch-probe latch 0x60B8..0x60BB for a
-  position latched in the drive).  **Not wired yet**: no drive profile maps 0x60FD, so
-  :meth:`DriveInputToothGapSensor.check` refuses the run before any motion.
+* :class:`DriveInputToothGapSensor`: the probe on a digital input of a drive (CiA 402
+  0x60FD, bit ``input_bit`` of 16..31), read every cycle from the drive's TPDO with the
+  position of the same SYNC (:attr:`hobsync.drivers.base.Actuals.digital_inputs`).  Made
+  for a machine by :meth:`DriveInputToothGapSensor.for_machine`; a drive profile that maps
+  no ``digital_inputs`` refuses the run before any motion.  The embedded simulator has
+  the same input (:mod:`hobsync.simulators.probe_gear`).  A touch-probe latch
+  (0x60B8..0x60BB, an edge position exact to the drive's own sample) is not implemented:
+  the midpoint rule above bounds the error.
 """
 
 from __future__ import annotations
@@ -45,8 +49,13 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from hobsync.controller.errors import ControllerError
+
+if TYPE_CHECKING:
+    from hobsync.controller.config.model import Machine
 
 MIN_GAP_FRACTION = 0.1  #: a measured gap narrower than this fraction of a pitch is refused
 MAX_GAP_FRACTION = 0.9  #: ... and one wider than this
@@ -78,6 +87,11 @@ class ToothGapSensor(ABC):
         if not (isinstance(self.gaps, int) and 1 <= self.gaps <= teeth):
             out.append(f"tooth-gap sensor: gaps must be an integer in 1..{teeth}, is {self.gaps!r}")
         return out
+
+    def bind(self, axes: dict[str, Any]) -> None:
+        """The open machine's axes (letter -> :class:`~hobsync.controller.runtime.machine.Axis`),
+        given by the runner before the job starts; a sensor that reads a drive keeps its axis."""
+        return None
 
     @abstractmethod
     def sample(self, table_deg: float) -> bool:
@@ -126,28 +140,79 @@ class SimulatedToothGapProbe(ToothGapSensor):
 
 @dataclass
 class DriveInputToothGapSensor(ToothGapSensor):
-    """The real-hardware hook: a probe on digital input ``input_bit`` of ``axis``'s drive
-    (CiA 402 0x60FD; a touch-probe latch 0x60B8..0x60BB would give drive-latched edge
-    positions).  **Not wired yet**: :meth:`check` refuses, so a run with it never moves."""
+    """A probe on digital input ``input_bit`` of ``axis``'s drive (CiA 402 0x60FD, bits
+    16..31 the manufacturer inputs; bit set = tooth in front of the probe).
+
+    Made with :meth:`for_machine`, which reads the axis's drive profile: the run is
+    refused before any motion (:meth:`check`) unless that profile maps ``digital_inputs``
+    (0x60FD) in a TPDO with ``transmission = 1``, so every cycle's input arrives with the
+    position of the same SYNC (``profiles/drives/hobsync-cia402-probe.toml`` does).  The
+    runner binds it to the open machine's axes (:meth:`bind`); :meth:`sample` then reads
+    :attr:`hobsync.drivers.base.Actuals.digital_inputs` of that axis.  A sample of data
+    that did not arrive this cycle (``age_cycles > 0``, the engine estimates the
+    position) is the input of an older SYNC: the edge error bound grows by one cycle's
+    travel per cycle of age (the drive profile's ``monitor.tpdo_stale_cycles`` ends the
+    run beyond that)."""
 
     axis: str = "C"
     input_bit: int = 16  #: 0x60FD bit (16..31 are manufacturer inputs)
     offset_deg: float = 0.0
     speed_deg_per_s: float = 12.0
     gaps: int = 2
+    #: the axis's drive profile (display path) and whether it maps 0x60FD every SYNC; None:
+    #: not made for a machine (:meth:`for_machine`)
+    profile: str | None = None
+    maps_inputs: bool = False
+    samples: int = field(default=0, init=False)  #: how often the input was read
+    _axis: Any = field(default=None, init=False, repr=False)
+
+    @classmethod
+    def for_machine(cls, machine: Machine, **kw: Any) -> DriveInputToothGapSensor:
+        """The sensor of ``machine``'s ``[probe]`` table (axis, input_bit, offset_deg,
+        speed_deg_per_s, gaps; without one: the class defaults, axis C bit 16); ``kw``
+        replaces any of them (a test, a bench)."""
+        from hobsync.controller.config.loader import display
+        from hobsync.controller.config.profiles import load_drive_profile
+
+        settings = {**(machine.probe or {}), **kw}
+        cfg = machine.axes.get(settings.get("axis", cls.axis))
+        if cfg is None:
+            return cls(**settings, profile=f"(no axis {settings['axis']})")
+        prof = load_drive_profile(cfg.drive)
+        maps = bool(getattr(prof, "maps_digital_inputs", False))
+        return cls(**settings, profile=display(Path(cfg.drive)), maps_inputs=maps)
+
+    @property
+    def _name(self) -> str:
+        return f"tooth-gap sensor on drive input 0x60FD bit {self.input_bit} of axis {self.axis}"
 
     def check(self, teeth: int, table_max_deg_per_s: float) -> list[str]:
-        return [
-            *super().check(teeth, table_max_deg_per_s),
-            f"tooth-gap sensor on drive input 0x60FD bit {self.input_bit} of axis {self.axis}: not wired "
-            "yet (no drive profile maps 0x60FD digital inputs in a TPDO, and the Drive interface has no "
-            "input field); use a stored phase (job.phase_deg) until it is",
-        ]
+        out = super().check(teeth, table_max_deg_per_s)
+        if not (isinstance(self.input_bit, int) and 16 <= self.input_bit <= 31):
+            out.append(f"{self._name}: input_bit must be a manufacturer input 16..31 of 0x60FD")
+        if self.profile is None:
+            out.append(
+                f"{self._name}: not wired to a drive profile (make it with "
+                "DriveInputToothGapSensor.for_machine); use a stored phase (job.phase_deg) otherwise"
+            )
+        elif not self.maps_inputs:
+            out.append(
+                f"{self._name}: the drive profile {self.profile} maps no digital_inputs (0x60FD) in a "
+                "[[tpdo]] with transmission = 1 (key tpdo.objects); use a profile that does, e.g. "
+                "hobsync-cia402-probe, or a stored phase (job.phase_deg)"
+            )
+        return out
+
+    def bind(self, axes: dict[str, Any]) -> None:
+        self._axis = axes.get(self.axis)
 
     def sample(self, table_deg: float) -> bool:
-        raise ControllerError(
-            f"tooth-gap sensor on drive input 0x60FD bit {self.input_bit} of axis {self.axis} is not wired"
-        )
+        a = self._axis
+        actuals = a.actuals if a is not None else None
+        if actuals is None or actuals.digital_inputs is None:
+            raise ControllerError(f"{self._name} is not wired: no digital inputs from the drive")
+        self.samples += 1
+        return bool(actuals.digital_inputs >> self.input_bit & 1)
 
 
 @dataclass(frozen=True)

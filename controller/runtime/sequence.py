@@ -86,6 +86,8 @@ def job_sequence(ctx: RunContext, sensor: ToothGapSensor | None) -> Generator[No
             )
             if ctx.part_hook is not None:
                 ctx.part_hook("begin", part)
+        if ctx.hob_tracker is not None:
+            yield from hob_before_part(ctx)
         yield from one_part(ctx, sensor)
         if part + 1 < j.parts and ctx.part_hook is not None:
             ctx.part_hook("end", part)
@@ -103,7 +105,14 @@ def one_part(ctx: RunContext, sensor: ToothGapSensor | None) -> Generator[None, 
     j, plan, ax, mo = ctx.job, ctx.plan, ctx.axes, ctx.motion
     t0 = ctx.t
     part = ctx.part
-    if part > 0 and "Y" in ax and j.shift_between_parts_mm:
+    if part > 0 and "Y" in ax and ctx.part_y_mm is not None:
+        if abs(mo["Y"].p - ctx.part_y_mm) > 1e-9:
+            ctx.set_phase("shift")
+            mo["Y"].move_to(ctx.t, ctx.part_y_mm)
+            y_mm = ctx.part_y_mm
+            ctx.event("shift", f"hob shift to Y = {y_mm:.3f} mm for part {part + 1}", y_mm=y_mm)
+            yield from ctx.wait_moves("Y")
+    elif part > 0 and "Y" in ax and j.shift_between_parts_mm:
         ctx.set_phase("shift")
         y_target = j.hob_shift_mm + part * j.shift_between_parts_mm
         mo["Y"].move_to(ctx.t, y_target)
@@ -132,6 +141,65 @@ def one_part(ctx: RunContext, sensor: ToothGapSensor | None) -> Generator[None, 
         f"part {part + 1} of {j.parts}: cycle time {ctx.t - t0:.2f} s",
         part=part + 1,
         cycle_time_s=ctx.t - t0,
+    )
+    if ctx.hob_tracker is not None:
+        hob_after_part(ctx)
+
+
+def hob_before_part(ctx: RunContext) -> Generator[None, None, None]:
+    """Before a part, with a hob state (:mod:`hobsync.controller.shop.tracker`): the life
+    limit (a ``hob_life`` prompt; unattended: an alarm, the job stops), then the start Y of
+    the ``[shift]`` strategy (``plan.next_part_y``) and, at the end of the usable length,
+    the wrap to its start (``at_end = "stop"``: a ``hob_shift_end`` prompt first;
+    unattended: an alarm)."""
+    tracker, plan = ctx.hob_tracker, ctx.plan
+    life = tracker.life_reached()
+    if life is not None:
+        text = life.pop("text")
+        if ctx.unattended:
+            ctx.alarm_next_cycle(Alarm("hob_life", text + " (unattended: the job stops)", stop=True))
+            yield
+            return
+        yield from ctx.await_prompt("hob_life", text, **life)
+    if plan.shift is None:
+        return
+    if ctx.part == 0:
+        assert ctx.hob_first is not None
+        y, on, wrapped = ctx.hob_first
+    else:
+        assert ctx.part_y_mm is not None
+        y, on, wrapped = plan.next_part_y(ctx.part_y_mm + plan.part_walk_mm(), ctx.parts_on_position + 1)
+    if wrapped:
+        lo, hi = plan.shift_window_mm()
+        text = f"hob shift at the end of the usable length [{lo:.3f}, {hi:.3f}] mm: back to Y = {y:.3f} mm"
+        if plan.shift.at_end == "stop":
+            if ctx.unattended:
+                ctx.alarm_next_cycle(Alarm("hob_shift_end", text + " needs the operator (unattended: stop)"))
+                yield
+                return
+            yield from ctx.await_prompt("hob_shift_end", text + ": confirm", y_mm=round(y, 4))
+        ctx.event("shift_wrapped", text, y_mm=y)
+    ctx.part_y_mm, ctx.parts_on_position = y, on
+
+
+def hob_after_part(ctx: RunContext) -> None:
+    """After a finished part: the hob state written (the end Y of the strategy, the part
+    and its cutting path)."""
+    plan, mo = ctx.plan, ctx.motion
+    if ctx.part_y_mm is not None:
+        y_end: float | None = ctx.part_y_mm + plan.part_walk_mm()
+    else:
+        y_end = mo["Y"].p if "Y" in mo else None
+    path = ctx.hob_tracker.part_done(y_end, ctx.parts_on_position + 1)
+    s = ctx.hob_tracker.state
+    ctx.event(
+        "hob_state",
+        f"hob {s.hob}: {s.parts_since_sharpening} parts, {s.cut_path_m:.1f} m since sharpening"
+        + (f", Y {y_end:.3f} mm" if y_end is not None else "")
+        + f" ({path})",
+        parts_since_sharpening=s.parts_since_sharpening,
+        cut_path_m=s.cut_path_m,
+        y_end_mm=y_end,
     )
 
 
@@ -224,7 +292,7 @@ def approach(ctx: RunContext) -> Generator[None, None, None]:
     mo = ctx.motion
     z0, _ = ctx.plan.z_ends(0)
     if "Y" in ctx.axes and ctx.part == 0:
-        mo["Y"].move_to(ctx.t, ctx.job.hob_shift_mm)
+        mo["Y"].move_to(ctx.t, ctx.job.hob_shift_mm if ctx.part_y_mm is None else ctx.part_y_mm)
     yield from feed_move(ctx, "Z", z0, mo["Z"].vmax)
     yield from ctx.wait_moves(*(x for x in ("Z", "Y") if x in ctx.axes))
     yield from feed_move(ctx, "X", ctx.plan.x_clear, mo["X"].vmax)
@@ -373,7 +441,7 @@ def cut(ctx: RunContext, i: int, z_at: float) -> Generator[None, None, None]:
     z_start, z_end = plan.z_ends(i)
     ctx.event(
         "cut",
-        f"cut {i + 1}/{len(j.cuts)} {c.name}: depth {c.depth_mm:g} mm, "
+        f"cut {i + 1}/{len(j.cuts)} {c.name}: depth {plan.depth_mm(i):g} mm, "
         f"{c.feed_mm_per_rev:g} mm/rev, {c.hob_speed_rpm:g} rpm, {c.method.value}, "
         f"feed {c.feed_direction.value}",
     )
@@ -396,9 +464,9 @@ def cut(ctx: RunContext, i: int, z_at: float) -> Generator[None, None, None]:
     ctx.set_phase("cut")
     length = abs(z_end - z_start)
     mo["X"].follow(lambda: plan.x_profile(x_depth, mo["Z"].p))
-    if "Y" in ax and j.diagonal_shift_per_feed:
+    k = plan.shift_per_feed(i)
+    if "Y" in ax and k:
         y0 = mo["Y"].p
-        k = j.diagonal_shift_per_feed
         mo["Y"].follow(lambda: y0 + k * (mo["Z"].p - z_start))
 
     def progress() -> None:

@@ -64,6 +64,13 @@ class ConfirmBody(_Body):
     id: StrictStr = Field(min_length=1, max_length=64)
 
 
+class MeasurementBody(_Body):
+    """A part's measured span W_k or over-balls dimension M_dK, mm (one of them)."""
+
+    span_mm: Number | None = None
+    over_balls_mm: Number | None = None
+
+
 class OverridesBody(_Body):
     feed: Number | None = None
     hob: Number | None = None
@@ -255,6 +262,13 @@ def _command_routes(app: FastAPI, ctl: MachineController, job_dirs: list[Path]) 
     def confirm(body: ConfirmBody) -> dict[str, Any]:
         ctl.confirm(body.id)
         return done(confirmed=body.id)
+
+    @app.post("/api/measurement")
+    def measurement(body: MeasurementBody) -> Any:
+        span, balls = body.span_mm, body.over_balls_mm
+        if (span is None) == (balls is None):
+            return _error(400, "give span_mm or over_balls_mm (one of them)")
+        return done(**ctl.measured(span_mm=span, over_balls_mm=balls))
 
     @app.put("/api/overrides")
     def overrides(body: OverridesBody) -> Any:

@@ -172,7 +172,7 @@ def _draw(path: Path, chart: str) -> bytes:
             from hobsync.controller.record.recorder import load
             from hobsync.controller.record.summary import plot as motion_plot
 
-            arrays, _meta, _ = load(path)
-            motion_plot(arrays, str(png), title=path.stem)
+            arrays, meta, _ = load(path)
+            motion_plot(arrays, str(png), title=path.stem, meta=meta)  # meta: the sync windows
         out.write(png.read_bytes())
     return out.getvalue()

@@ -415,6 +415,7 @@ class Cia402Drive(Drive):
             age_cycles=snap.age,
             following_error_counts=rx.get(o.FOLLOWING_ERROR_ACTUAL),
             status_bits=sw,
+            digital_inputs=rx.get(o.DIGITAL_INPUTS),
         )
         if not self.is_enabled and not (self.state is Lifecycle.ACTIVE and self._was_enabled):
             self._target_counts = pos  # until enabled, CSP targets follow the actual position

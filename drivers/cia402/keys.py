@@ -34,6 +34,7 @@ OBJECT_NAMES: dict[str, tuple[int, int, int, bool]] = {
     "velocity_offset": (o.VELOCITY_OFFSET, 0, 32, True),
     "following_error_actual": (o.FOLLOWING_ERROR_ACTUAL, 0, 32, True),
     "position_demand": (o.POSITION_DEMAND, 0, 32, True),
+    "digital_inputs": (o.DIGITAL_INPUTS, 0, 32, False),
     "quick_stop_deceleration": (o.QUICK_STOP_DECELERATION, 0, 32, False),
 }
 #: an object by number, ``"0xIIII:SS/BITS"`` (a Python and JSON Schema regex, matched whole)

@@ -134,6 +134,13 @@ class Cia402Profile:
         pdos = self.rpdos if direction == "rpdo" else self.tpdos
         return {o.index: o for p in pdos for o in p.objects}
 
+    @property
+    def maps_digital_inputs(self) -> bool:
+        """0x60FD digital inputs are mapped in a TPDO with transmission = 1 (every SYNC,
+        so each cycle's inputs are latched with its position: a tooth-gap probe)."""
+        every_sync = (p for p in self.tpdos if p.transmission == 1)
+        return any(x.index == o.DIGITAL_INPUTS for p in every_sync for x in p.objects)
+
 
 def mapped_modes(profile: Cia402Profile) -> frozenset[Mode]:
     """The profile's modes whose RPDO objects (:data:`MODE_RPDO_OBJECTS`) are mapped."""

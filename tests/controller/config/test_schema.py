@@ -108,6 +108,16 @@ ALLOWED: tuple[tuple[str, str], ...] = (
     ),
     ("hob: stated lead angle disagrees (cross-key)", r"^hob\.lead_angle_deg: .* deg disagrees with asin"),
     (
+        "gear: the drawing target's forms and deviations (cross-key, across extends)",
+        r"^gear\.(span|over_balls|ball)_\w+: (belongs to gear\.\w+, which is not given|give both gear\.|"
+        r"upper deviation .* is below|required with gear\.|give span_target_mm or over_balls_target_mm)",
+    ),
+    (
+        "gear: the drawing target against the gear (cross-key)",
+        r"^gear\.(span_target_mm: aim .* asks dX|over_balls_target_mm: (aim .* asks dX|.*(ball|base circle))"
+        r"|span_teeth: k = \d+ must be below the tooth count)",
+    ),
+    (
         "machine: soft limits min < max (cross-key)",
         r"^axes\.[A-Z]\.min_position: must be below max_position$",
     ),
@@ -765,7 +775,8 @@ def test_shipped_drive_profile_is_valid(kind: str, path: Path) -> None:
 
 
 def test_both_driver_kinds_have_shipped_profiles() -> None:
-    assert sorted(k for k, _ in DRIVE_SHIPPED) == ["drive", "drive", "regmap", "regmap"]
+    # cia402: full, lean csp, lean csp with the probe input; modbus: two register maps
+    assert sorted(k for k, _ in DRIVE_SHIPPED) == ["drive", "drive", "drive", "regmap", "regmap"]
 
 
 @pytest.mark.parametrize("path", MODBUS_BAD, ids=lambda p: p.name)

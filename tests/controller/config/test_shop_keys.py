@@ -9,6 +9,7 @@ import tomllib
 import jsonschema
 import pytest
 
+from hobsync.controller.config.loader import builtin_dir
 from hobsync.controller.config.profiles import load_gear, load_hob
 from hobsync.controller.config.schema import schema
 from hobsync.controller.errors import ProfileError
@@ -70,3 +71,11 @@ def test_a_lead_angle_that_makes_the_hob_too_big(tmp_path) -> None:
         load_hob(p)
     rule = "hob.outside_diameter_mm: must be larger than d0 = 229.1948 mm (from hob.lead_angle_deg)"
     assert rule in str(e.value)
+
+
+def test_the_job_schema_has_the_shift_table() -> None:
+    base = tomllib.loads((builtin_dir("jobs") / "example-quick.toml").read_text())
+    ok = {**base, "shift": {"strategy": "per_part", "step_mm": 2.0}}
+    assert jsonschema.Draft202012Validator(schema("job")).is_valid(ok)
+    bad = {**base, "shift": {"strategy": "sideways"}}
+    assert not jsonschema.Draft202012Validator(schema("job")).is_valid(bad)

@@ -1,0 +1,1 @@
+"""The shop layer around the geometry: the hob state kept between runs (:mod:`.hobstate`)."""
