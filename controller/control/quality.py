@@ -26,10 +26,7 @@ from hobsync.controller.config.rules import job_problems
 from hobsync.controller.errors import HobsyncError
 from hobsync.controller.runtime.runner import JobRunner
 
-from .state import LEGAL, BadCommand, CommandRefused, State, finite_number
-
-#: a measurement is taken while the next part is being loaded
-LEGAL.setdefault("measured", frozenset({State.AWAITING}))
+from .state import BadCommand, CommandRefused, State, finite_number
 
 
 def correction(r: JobRunner, span_mm: float | None, over_balls_mm: float | None) -> dict[str, Any]:

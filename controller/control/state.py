@@ -63,6 +63,8 @@ LEGAL: dict[str, frozenset[State]] = {
     "stop": frozenset({State.READY, State.HOMING, State.RUNNING, State.HOLD, State.AWAITING}),
     "reset": frozenset({State.FAULT, State.ESTOP}),
     "confirm": frozenset({State.AWAITING}),
+    #: a measured part (span, over balls) while the next is loaded: the quality loop
+    "measured": frozenset({State.AWAITING}),
     "set_override": ALL - {State.FAULT, State.ESTOP, State.STOPPING},
     "jog": frozenset({State.READY, State.HOLD}),
     "estop": ALL,
